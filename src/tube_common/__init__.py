@@ -1,0 +1,1 @@
+"""Shared, ROS-free pieces of the tube arrangement system: errors, configuration, plan values."""

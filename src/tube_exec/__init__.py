@@ -1,0 +1,1 @@
+"""Real-time executive: EGM streaming, CAN gripper, fault monitor, the arrange flow."""

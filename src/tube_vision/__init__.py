@@ -1,0 +1,1 @@
+"""Vision: rack detection (DBSCAN, PCA, ICP) and tube classification (torch)."""

@@ -1,0 +1,1 @@
+"""The simulated YuMi cell: pybullet world, EGM controller emulation, CAN grippers, PhoXi."""
