@@ -29,13 +29,14 @@ $(VENV)/.install-stamp: setup.py package.xml tools/ros_wrapper.sh | $(VENV)/.pip
 	@for t in $(ROS_TOOLS); do cp tools/ros_wrapper.sh $(VENV)/bin/$$t; done
 	@touch $@
 
-build/gen/.stamp: $(MSG_SRC) tools/gen_msgs.sh | $(VENV)/.install-stamp
+build/gen/.stamp: $(MSG_SRC) $(wildcard src/*/*.proto src/*/*/*.proto tools/gen_proto.sh) tools/gen_msgs.sh | $(VENV)/.install-stamp
 	@bash tools/gen_msgs.sh
+	@[ ! -f tools/gen_proto.sh ] || bash tools/gen_proto.sh
 	@echo "$(CURDIR)/build/gen" > $(SITE)/tube_arrange_msgs.pth
 	@touch $@
 
 demo: setup
-	@$(PY) -m tube_exec.demo
+	@$(PY) -m launch_py.demo
 
 test: setup
 	@$(PY) -m pytest

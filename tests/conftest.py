@@ -1,0 +1,49 @@
+"""Shared fixtures: one real ROS master per test session on a free loopback port."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from rosutil import free_port, python, ros_env, start_process, stop_process, wait_for_port  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def ros_master(tmp_path_factory):
+    """Start ``rosmaster --core`` on a free port; yields the environment for ROS children.
+
+    The test process itself is pointed at the same master (``os.environ``), so that a test may
+    call ``rospy.init_node`` once (see :func:`rospy_node`).
+    """
+    home = tmp_path_factory.mktemp("ros_home")
+    port = free_port()
+    env = ros_env(port, home)
+    proc = start_process([python(), "/usr/bin/rosmaster", "--core", "-p", str(port)], env=env,
+                         log=home / "rosmaster.log")
+    try:
+        wait_for_port(port, 20.0)
+        saved = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)
+        yield env
+    finally:
+        stop_process(proc)
+        for k, v in saved.items() if "saved" in locals() else ():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+@pytest.fixture(scope="session")
+def rospy_node(ros_master):
+    """``rospy.init_node`` once per session in the test process (rospy allows only one)."""
+    import rospy
+
+    rospy.init_node("pytest_client", anonymous=True, disable_signals=True)
+    yield rospy
+    rospy.signal_shutdown("tests done")
