@@ -1,0 +1,35 @@
+# Named goal patterns for `rosservice call /tube_exec/arrange "{goal_pattern: NAME}"`.
+# A value is either the rows of one rack (applied to the only rack in front of the robot),
+# or a mapping rack name -> rows (several racks, e.g. separation into a new rack).
+# Characters as in spec/problem-format.md: `.` no tube, `1`-`9` only that type, `*` any tube.
+columns_5x10: |
+  1 1 1 . . . 2 2 . 3
+  1 1 1 . . . 2 2 . 3
+  1 1 1 . . . 2 2 . 3
+  1 1 1 . . . 2 2 . 3
+  1 1 1 . . . 2 2 . 3
+sections_5x10: |
+  1 1 1 1 . . 2 2 2 2
+  1 1 1 1 . . 2 2 2 2
+  1 1 1 1 . . 2 2 2 2
+  3 3 3 3 . . . . . .
+  3 3 3 3 . . . . . .
+rows_5x10: |
+  1 1 1 1 1 1 1 1 1 1
+  . . . . . . . . . .
+  2 2 2 2 2 2 2 2 2 2
+  . . . . . . . . . .
+  3 3 3 3 3 3 3 3 3 3
+separate_into_target:      # two racks: type 1 stays in `source`, type 2 goes to `target`
+  source: |
+    1 1 1 1 1 1 1 1 1 1
+    1 1 1 1 1 1 1 1 1 1
+    1 1 1 1 1 1 1 1 1 1
+    1 1 1 1 1 1 1 1 1 1
+    1 1 1 1 1 1 1 1 1 1
+  target: |
+    2 2 2 2 2 2 2 2 2 2
+    2 2 2 2 2 2 2 2 2 2
+    2 2 2 2 2 2 2 2 2 2
+    2 2 2 2 2 2 2 2 2 2
+    2 2 2 2 2 2 2 2 2 2

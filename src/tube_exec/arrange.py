@@ -1,0 +1,387 @@
+"""The arrange job: recognise -> plan -> execute move by move -> verify; recover on fault (ROS-free).
+
+This is the state machine of the executive (seed Figure 1 and Text S6): it owns no ROS and no
+sockets. Perception, planning and execution are passed in as small interfaces, so that the ROS
+node wires real services to it and tests can drive it with the real components in-process.
+
+Phases: ``recognise`` -> ``plan`` -> ``execute`` -> ``verify`` -> ``done``; on a fault: ``recover``
+(safe stop already done by the executor, session restart, gripper opened, arm home), then
+``recognise`` again and re-plan from what is seen. A job ends ``done`` (the racks match the goal
+as seen by vision) or ``failed`` with a reason; it never ends silently.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Protocol, Sequence
+
+from tube_common.plan import Arm, MovePlan
+from tube_exec.goals import GoalError, load_named_goals, resolve_goal
+from tube_exec.tube_log import MoveRecord, TubeLog
+
+__all__ = [
+    "Observation",
+    "PlanReply",
+    "StepOutcome",
+    "Perception",
+    "Planner",
+    "Executor",
+    "ArrangeRequest",
+    "ArrangeReport",
+    "ArrangeSettings",
+    "ArrangeJob",
+    "goal_met",
+    "apply_move",
+]
+
+Grid = tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What vision sees: every rack's rows (``.``, ``1``-``9``, ``?`` unknown) and loose tubes.
+
+    Attributes:
+        ok: False when recognition itself failed (no rack, poor fit...); ``message`` says why.
+        racks: rack name -> rows.
+        state_yaml: the same in the problem format, with poses (what the planner is given).
+        loose_tubes: tubes seen outside any hole (on the table or lying on a rack).
+    """
+
+    ok: bool
+    message: str
+    racks: Mapping[str, Grid] = field(default_factory=dict)
+    state_yaml: str = ""
+    loose_tubes: int = 0
+
+    @property
+    def unknown_holes(self) -> list[tuple[str, int, int]]:
+        return [
+            (name, r, c)
+            for name, rows in self.racks.items()
+            for r, row in enumerate(rows)
+            for c, ch in enumerate(row)
+            if ch == "?"
+        ]
+
+    @property
+    def shapes(self) -> dict[str, tuple[int, int]]:
+        return {name: (len(rows), len(rows[0]) if rows else 0) for name, rows in self.racks.items()}
+
+
+@dataclass(frozen=True)
+class PlanReply:
+    """The planner's answer: ``status`` solved / infeasible / timeout / invalid / failed."""
+
+    status: str
+    reason: str
+    moves: tuple[MovePlan, ...] = ()
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """How executing one move ended.
+
+    Attributes:
+        success: every step ran and the tube was placed.
+        fault: the fault's name (``motor_supervision``, ``object_lost``...) or empty.
+        cause: one line.
+        failed_step: the name of the step that failed (``descend_pick``, ``grip``...) or empty.
+        tube_released: False if the tube may still be in the fingers after the fault.
+    """
+
+    success: bool
+    fault: str = ""
+    cause: str = ""
+    failed_step: str = ""
+
+
+class Perception(Protocol):
+    def recognise(self) -> Observation: ...
+
+
+class Planner(Protocol):
+    def plan(
+        self, obs: Observation, goals: Mapping[str, Grid], arm_policy: str
+    ) -> PlanReply: ...
+
+    def report_failure(self, obs: Observation, move: MovePlan, failure: str, cause: str) -> None: ...
+
+
+class Executor(Protocol):
+    def execute(self, move: MovePlan, cancel: threading.Event) -> StepOutcome: ...
+
+    def recover(self) -> tuple[bool, str]: ...
+
+
+@dataclass(frozen=True)
+class ArrangeRequest:
+    goal_pattern: str
+    arm_policy: str = "both"
+    dry_run: bool = False
+
+
+@dataclass(frozen=True)
+class ArrangeReport:
+    """The final answer of a job (the fields of the ``Arrange`` service response)."""
+
+    job_id: str
+    success: bool
+    message: str
+    n_moves: int
+    n_replans: int
+    faults: tuple[str, ...]
+    final_state_yaml: str
+    elapsed_s: float
+    planning_s: float = 0.0
+    executing_s: float = 0.0
+    recognising_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class ArrangeSettings:
+    """Limits of a job (``config/executive.yaml`` section ``arrange``)."""
+
+    max_replans: int = 6
+    max_rescans: int = 2
+    verify_every_move: bool = False
+
+
+ProgressFn = Callable[[str, int, int, int, str], None]
+
+#: Steps before which a failure means the pick itself failed (tube still in its source hole).
+_PICK_STEPS = frozenset({"open", "approach", "descend_pick", "grip"})
+#: Steps during which a failure concerns the place (tube held or just released).
+_PLACE_STEPS = frozenset({"descend_place", "release"})
+
+
+def goal_met(racks: Mapping[str, Grid], goals: Mapping[str, Grid]) -> bool:
+    """True when every tube stands in a hole whose goal admits its type (the spec's definition)."""
+    for name, rows in racks.items():
+        goal = goals.get(name)
+        if goal is None:
+            return False
+        for row, grow in zip(rows, goal):
+            for ch, g in zip(row, grow):
+                if ch == ".":
+                    continue
+                if ch == "?" or not (g == "*" or g == ch):
+                    return False
+    return True
+
+
+def apply_move(racks: Mapping[str, Grid], move: MovePlan) -> dict[str, Grid]:
+    """The racks after ``move`` (the tube leaves its source hole and stands in its target)."""
+    out = {k: list(v) for k, v in racks.items()}
+    s, d = move.from_hole, move.to_hole
+    src_row = out[s.rack][s.row]
+    out[s.rack][s.row] = src_row[: s.col] + "." + src_row[s.col + 1 :]
+    dst_row = out[d.rack][d.row]
+    out[d.rack][d.row] = dst_row[: d.col] + move.tube_type + dst_row[d.col + 1 :]
+    return {k: tuple(v) for k, v in out.items()}
+
+
+def _count_tubes(racks: Mapping[str, Grid]) -> int:
+    return sum(ch not in ".?" for rows in racks.values() for row in rows for ch in row)
+
+
+class ArrangeJob:
+    """Runs one arrange request to its end. One job at a time per executive."""
+
+    def __init__(
+        self,
+        perception: Perception,
+        planner: Planner,
+        executor: Executor,
+        log: TubeLog,
+        settings: ArrangeSettings = ArrangeSettings(),
+        named_goals: Mapping[str, object] | None = None,
+        progress: ProgressFn | None = None,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        self._perception = perception
+        self._planner = planner
+        self._executor = executor
+        self._log = log
+        self._settings = settings
+        self._named = dict(named_goals) if named_goals is not None else load_named_goals()
+        self._progress = progress or (lambda *a: None)
+        self._clock = clock
+        self._t = {"plan": 0.0, "exec": 0.0, "recog": 0.0}
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _recognise(self, job_id: str, n_replans: int) -> Observation:
+        self._progress("recognise", -1, 0, n_replans, "looking at the racks")
+        obs = Observation(ok=False, message="not scanned")
+        for _ in range(self._settings.max_rescans + 1):
+            t0 = time.monotonic()
+            obs = self._perception.recognise()
+            self._t["recog"] += time.monotonic() - t0
+            if obs.ok and not obs.unknown_holes:
+                return obs
+        return obs
+
+    def _report(self, job_id, t0, success, message, n_moves, n_replans, faults, obs) -> ArrangeReport:
+        report = ArrangeReport(
+            job_id=job_id,
+            success=success,
+            message=message,
+            n_moves=n_moves,
+            n_replans=n_replans,
+            faults=tuple(faults),
+            final_state_yaml=obs.state_yaml if obs is not None else "",
+            elapsed_s=self._clock() - t0,
+            planning_s=self._t["plan"],
+            executing_s=self._t["exec"],
+            recognising_s=self._t["recog"],
+        )
+        self._log.job(
+            job_id,
+            {
+                "success": success,
+                "message": message,
+                "n_moves": n_moves,
+                "n_replans": n_replans,
+                "faults": list(faults),
+                "elapsed_s": round(report.elapsed_s, 3),
+                "planning_s": round(report.planning_s, 3),
+                "executing_s": round(report.executing_s, 3),
+                "recognising_s": round(report.recognising_s, 3),
+            },
+        )
+        self._progress("done" if success else "failed", -1, n_moves, n_replans, message)
+        return report
+
+    # -- the job -------------------------------------------------------------------------------
+    def run(self, request: ArrangeRequest, cancel: threading.Event | None = None) -> ArrangeReport:
+        """Arrange the racks in front of the robot; returns the final report (never raises on faults)."""
+        cancel = cancel or threading.Event()
+        job_id = time.strftime("%Y%m%d-%H%M%S-") + uuid.uuid4().hex[:6]
+        t0 = self._clock()
+        faults: list[str] = []
+        n_moves = 0
+        n_replans = 0
+        if request.arm_policy not in ("both", "left", "right"):
+            return self._report(job_id, t0, False,
+                                f"arm_policy {request.arm_policy!r} is not both, left or right; nothing moved",
+                                0, 0, faults, None)
+
+        obs = self._recognise(job_id, n_replans)
+        if not obs.ok:
+            return self._report(job_id, t0, False, f"recognition failed: {obs.message}; nothing moved",
+                                0, 0, faults, obs)
+        try:
+            goals = resolve_goal(request.goal_pattern, obs.shapes, self._named)
+        except GoalError as exc:
+            return self._report(job_id, t0, False, f"bad goal: {exc}; nothing moved", 0, 0, faults, obs)
+        n_tubes_start = _count_tubes(obs.racks) + obs.loose_tubes
+
+        while True:
+            if cancel.is_set():
+                return self._report(job_id, t0, False, "cancelled by the operator; robot stopped safely",
+                                    n_moves, n_replans, faults, obs)
+            if not obs.ok:
+                return self._report(job_id, t0, False, f"recognition failed: {obs.message}",
+                                    n_moves, n_replans, faults, obs)
+            if obs.unknown_holes:
+                holes = ", ".join(f"{r}[{i},{j}]" for r, i, j in obs.unknown_holes[:5])
+                return self._report(
+                    job_id, t0, False,
+                    f"cannot tell what stands in {len(obs.unknown_holes)} hole(s) ({holes}) after "
+                    f"{self._settings.max_rescans + 1} scans; stopped safely",
+                    n_moves, n_replans, faults, obs)
+            seen = _count_tubes(obs.racks) + obs.loose_tubes
+            if obs.loose_tubes:
+                return self._report(
+                    job_id, t0, False,
+                    f"{obs.loose_tubes} tube(s) lie outside the racks' holes: put them back and call "
+                    f"again; stopped safely", n_moves, n_replans, faults, obs)
+            if seen != n_tubes_start:
+                return self._report(
+                    job_id, t0, False,
+                    f"{n_tubes_start} tubes at the start but {seen} seen now: check the cell; stopped safely",
+                    n_moves, n_replans, faults, obs)
+            if goal_met(obs.racks, goals):
+                msg = "arranged" if n_moves else "already arranged; nothing to do"
+                return self._report(job_id, t0, True, f"{msg}: {n_moves} moves, {n_replans} re-plans",
+                                    n_moves, n_replans, faults, obs)
+            if n_replans > self._settings.max_replans:
+                return self._report(
+                    job_id, t0, False,
+                    f"gave up after {n_replans - 1} re-plans (faults: {', '.join(faults) or 'none'}); "
+                    f"stopped safely", n_moves, n_replans, faults, obs)
+
+            self._progress("plan", -1, 0, n_replans, "planning")
+            tp = time.monotonic()
+            reply = self._planner.plan(obs, goals, request.arm_policy)
+            self._t["plan"] += time.monotonic() - tp
+            if reply.status != "solved":
+                nothing = "; nothing moved" if n_moves == 0 else "; stopped safely"
+                return self._report(job_id, t0, False, f"planning {reply.status}: {reply.reason}{nothing}",
+                                    n_moves, n_replans, faults, obs)
+            if request.dry_run:
+                return self._report(job_id, t0, True,
+                                    f"dry run: {len(reply.moves)} moves planned; nothing moved",
+                                    len(reply.moves), 0, faults, obs)
+
+            expected = dict(obs.racks)
+            interrupted = False
+            for k, move in enumerate(reply.moves):
+                if cancel.is_set():
+                    interrupted = True
+                    break
+                self._progress("execute", k, len(reply.moves), n_replans,
+                               f"{move.tube_type} {move.from_hole} -> {move.to_hole} ({move.arm.value} arm)")
+                start = self._clock()
+                te = time.monotonic()
+                out = self._executor.execute(move, cancel)
+                self._t["exec"] += time.monotonic() - te
+                end = self._clock()
+                if out.success:
+                    n_moves += 1
+                    expected = apply_move(expected, move)
+                    self._log.move(MoveRecord(job_id, n_moves - 1, move.tube_type, move.from_hole,
+                                              move.to_hole, move.arm.value, start, end, "placed"))
+                    if self._settings.verify_every_move:
+                        self._progress("verify", k, len(reply.moves), n_replans, "checking the move")
+                        check = self._recognise(job_id, n_replans)
+                        if not (check.ok and dict(check.racks) == expected):
+                            faults.append("verify_mismatch")
+                            obs = check
+                            interrupted = True
+                            break
+                    continue
+                # A fault: the executor has already stopped safely.
+                faults.append(out.fault or "unknown_fault")
+                if out.failed_step in _PICK_STEPS:
+                    outcome, failure = "failed_before_pick", "pick"
+                elif out.failed_step in _PLACE_STEPS:
+                    outcome, failure = "failed_holding", "place"
+                else:
+                    outcome, failure = "dropped", "pair"
+                self._log.move(MoveRecord(job_id, n_moves, move.tube_type, move.from_hole, move.to_hole,
+                                          move.arm.value, start, end, outcome, out.fault, out.cause))
+                if out.fault != "cancelled":
+                    self._planner.report_failure(obs, move, failure, out.cause)
+                self._progress("recover", k, len(reply.moves), n_replans, f"{out.fault}: {out.cause}")
+                ok, why = self._executor.recover()
+                if not ok:
+                    return self._report(job_id, t0, False,
+                                        f"fault {out.fault} ({out.cause}) and recovery failed: {why}",
+                                        n_moves, n_replans, faults, obs)
+                interrupted = True
+                break
+            if cancel.is_set():
+                return self._report(job_id, t0, False, "cancelled by the operator; robot stopped safely",
+                                    n_moves, n_replans, faults, self._recognise(job_id, n_replans))
+            if interrupted:
+                n_replans += 1
+            self._progress("verify", -1, len(reply.moves), n_replans, "looking again")
+            obs = self._recognise(job_id, n_replans)
+            if not interrupted and obs.ok and not goal_met(obs.racks, goals):
+                # All moves ran but the racks do not match: a wrong detection or an unseen slip.
+                faults.append("verify_mismatch")
+                n_replans += 1
