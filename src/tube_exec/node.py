@@ -1,0 +1,256 @@
+"""The executive's ROS node: the ``arrange`` service and action, progress and fault topics.
+
+A thin adapter (see ``tube_exec.arrange`` for the logic): it reads and validates its
+configuration once, wires vision and the planner daemon through their ROS services, runs the
+move executor in this process (EGM and CAN sockets), and publishes what happens.
+
+Interfaces (names are part of the product):
+- service ``/tube_exec/arrange`` (``tube_arrange/Arrange``): blocks until the job ends.
+- action ``/tube_exec/arrange_action`` (``tube_arrange/ArrangeAction``): feedback and cancel.
+- topic ``/tube_exec/progress`` (``tube_arrange/ArrangeProgress``), latched.
+- topic ``/tube_exec/faults`` (``tube_arrange/Fault``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from pathlib import Path
+from typing import Any, Mapping
+
+from tube_common.config import config_dir, load_yaml, require_number
+from tube_common.errors import ConfigError, TubeError
+from tube_exec.arrange import (
+    ArrangeJob,
+    ArrangeReport,
+    ArrangeRequest,
+    ArrangeSettings,
+    Observation,
+    PlanReply,
+)
+from tube_exec.conversions import goals_to_yaml, move_to_msg, moves_from_msgs, observation_from_state_yaml
+from tube_exec.tube_log import TubeLog
+
+__all__ = ["main", "load_arrange_config", "ArrangeConfig"]
+
+
+class ArrangeConfig:
+    """``config/arrange.yaml``, validated once."""
+
+    def __init__(self, raw: Mapping[str, Any], source: str) -> None:
+        if not isinstance(raw, dict):
+            raise ConfigError(source, "expected a mapping")
+        a = raw.get("arrange") or {}
+        s = raw.get("services") or {}
+        self.settings = ArrangeSettings(
+            max_replans=int(require_number(a, "max_replans", "arrange", minimum=0, maximum=100, integer=True)),
+            max_rescans=int(require_number(a, "max_rescans", "arrange", minimum=0, maximum=10, integer=True)),
+            verify_every_move=bool(a.get("verify_every_move", False)),
+        )
+        self.tube_log = Path(str(a.get("tube_log", "runs/tube_log.jsonl")))
+        self.srv_recognise = str(s.get("recognise", "/tube_vision/recognise"))
+        self.srv_plan = str(s.get("plan", "/tube_planner/plan"))
+        self.srv_report = str(s.get("report_failure", "/tube_planner/report_failure"))
+        self.wait_s = require_number(s, "wait_s", "services", minimum=0.0, maximum=600.0)
+
+
+def load_arrange_config(path: Path | None = None) -> ArrangeConfig:
+    path = Path(path) if path is not None else config_dir() / "arrange.yaml"
+    return ArrangeConfig(load_yaml(path), str(path))
+
+
+class RosPerception:
+    """Perception through ``/tube_vision/recognise``."""
+
+    def __init__(self, rospy: Any, name: str) -> None:
+        from tube_arrange.srv import Recognise
+
+        self._rospy = rospy
+        self._name = name
+        self._proxy = rospy.ServiceProxy(name, Recognise)
+
+    def recognise(self) -> Observation:
+        try:
+            resp = self._proxy()
+        except (self._rospy.ServiceException, self._rospy.ROSException) as exc:
+            return Observation(ok=False, message=f"vision service {self._name} failed: {exc}")
+        return observation_from_state_yaml(resp.ok, resp.message, resp.state_yaml)
+
+
+class RosPlanner:
+    """The planner daemon through ``/tube_planner/plan`` and ``/tube_planner/report_failure``.
+
+    A daemon that died or restarts shows as a failed call: the planner waits up to ``wait_s`` for
+    the service to come back and tries once more before it reports the failure.
+    """
+
+    def __init__(self, rospy: Any, plan_name: str, report_name: str, wait_s: float, joint_state_fn) -> None:
+        from tube_arrange.msg import PlannedMove
+        from tube_arrange.srv import PlanArrangement, ReportFailure
+
+        self._rospy = rospy
+        self._plan_name = plan_name
+        self._report_name = report_name
+        self._wait_s = wait_s
+        self._plan = rospy.ServiceProxy(plan_name, PlanArrangement)
+        self._report = rospy.ServiceProxy(report_name, ReportFailure)
+        self._planned_move = PlannedMove
+        self._joint_state_fn = joint_state_fn
+
+    def plan(self, obs: Observation, goals, arm_policy: str) -> PlanReply:
+        rospy = self._rospy
+        for attempt in (0, 1):
+            try:
+                resp = self._plan(
+                    state_yaml=obs.state_yaml,
+                    goal_yaml=goals_to_yaml(goals),
+                    joint_state=self._joint_state_fn(),
+                    arm_policy=arm_policy,
+                    incremental=False,
+                )
+                return PlanReply(resp.status, resp.reason, moves_from_msgs(resp.moves))
+            except (rospy.ServiceException, rospy.ROSException) as exc:
+                if attempt == 1:
+                    return PlanReply("failed", f"planner daemon {self._plan_name} not reachable: {exc}")
+                try:
+                    rospy.wait_for_service(self._plan_name, timeout=self._wait_s)
+                except rospy.ROSException:
+                    return PlanReply(
+                        "failed", f"planner daemon {self._plan_name} did not come back within {self._wait_s:.0f} s"
+                    )
+            except TubeError as exc:
+                return PlanReply("failed", f"planner daemon returned a malformed plan: {exc}")
+        return PlanReply("failed", "unreachable")
+
+    def report_failure(self, obs: Observation, move, failure: str, cause: str) -> None:
+        try:
+            self._report(state_yaml=obs.state_yaml, move=move_to_msg(move, self._planned_move),
+                         failure=failure, cause=cause)
+        except (self._rospy.ServiceException, self._rospy.ROSException) as exc:
+            self._rospy.logwarn("could not report the failure to the planner daemon: %s", exc)
+
+
+class ExecNode:
+    """Wires the arrange job to ROS."""
+
+    def __init__(self, rospy: Any, cfg: ArrangeConfig, executor: Any) -> None:
+        import actionlib
+        from tube_arrange.msg import ArrangeAction, ArrangeFeedback, ArrangeProgress, ArrangeResult, Fault
+        from tube_arrange.srv import Arrange, ArrangeResponse
+
+        self._rospy = rospy
+        self._cfg = cfg
+        self._executor = executor
+        self._busy = threading.Lock()
+        self._msg = dict(Progress=ArrangeProgress, Fault=Fault, Feedback=ArrangeFeedback,
+                         Result=ArrangeResult, Response=ArrangeResponse)
+        self._job_id = ""
+        self._feedback_fn = None
+        self._progress_pub = rospy.Publisher("/tube_exec/progress", ArrangeProgress, queue_size=20, latch=True)
+        self._fault_pub = rospy.Publisher("/tube_exec/faults", Fault, queue_size=20)
+        self._perception = RosPerception(rospy, cfg.srv_recognise)
+        self._planner = RosPlanner(rospy, cfg.srv_plan, cfg.srv_report, cfg.wait_s, executor.joint_state_msg)
+        self._log = TubeLog(cfg.tube_log)
+        self._srv = rospy.Service("/tube_exec/arrange", Arrange, self._on_service)
+        self._action = actionlib.SimpleActionServer(
+            "/tube_exec/arrange_action", ArrangeAction, execute_cb=self._on_action, auto_start=False
+        )
+        self._action.start()
+        self._publish_progress("idle", -1, 0, 0, "ready")
+
+    # -- publishing -------------------------------------------------------------------------
+    def _publish_progress(self, phase: str, k: int, n: int, n_replans: int, message: str) -> None:
+        m = self._msg["Progress"](stamp=self._rospy.Time.now(), job_id=self._job_id, phase=phase,
+                                  move_index=k, n_moves=n, n_replans=n_replans, message=message)
+        self._progress_pub.publish(m)
+        if phase == "recover":
+            name, _, cause = message.partition(": ")
+            self._fault_pub.publish(self._msg["Fault"](stamp=m.stamp, name=name, arm="", move_index=k, cause=cause))
+        if self._feedback_fn is not None:
+            self._feedback_fn(phase, k, n, n_replans, message)
+        self._rospy.loginfo("[%s] %s %d/%d: %s", phase, self._job_id, k + 1, n, message)
+
+    # -- jobs ---------------------------------------------------------------------------------
+    def _run(self, req: ArrangeRequest, cancel: threading.Event) -> ArrangeReport:
+        job = ArrangeJob(self._perception, self._planner, self._executor, self._log,
+                         self._cfg.settings, progress=self._publish_progress)
+        return job.run(req, cancel)
+
+    def _on_service(self, req):
+        resp_cls = self._msg["Response"]
+        if not self._busy.acquire(blocking=False):
+            return resp_cls(success=False, message="busy: another arrange job is running; call again when it ends")
+        try:
+            report = self._run(ArrangeRequest(req.goal_pattern, req.arm_policy or "both", req.dry_run),
+                               threading.Event())
+        finally:
+            self._busy.release()
+        return resp_cls(**_report_fields(report))
+
+    def _on_action(self, goal) -> None:
+        if not self._busy.acquire(blocking=False):
+            self._action.set_aborted(self._msg["Result"](success=False, message="busy: another arrange job is running"))
+            return
+        cancel = threading.Event()
+        stop_watch = threading.Event()
+
+        def watch() -> None:
+            while not stop_watch.wait(0.05):
+                if self._action.is_preempt_requested():
+                    cancel.set()
+                    return
+
+        def feedback(phase, k, n, n_replans, message) -> None:
+            self._action.publish_feedback(self._msg["Feedback"](phase=phase, move_index=k, n_moves=n,
+                                                                n_replans=n_replans, message=message))
+
+        watcher = threading.Thread(target=watch, daemon=True)
+        watcher.start()
+        self._feedback_fn = feedback
+        try:
+            report = self._run(ArrangeRequest(goal.goal_pattern, goal.arm_policy or "both", goal.dry_run), cancel)
+        finally:
+            self._feedback_fn = None
+            stop_watch.set()
+            self._busy.release()
+        result = self._msg["Result"](**_report_fields(report))
+        if cancel.is_set():
+            self._action.set_preempted(result, report.message)
+        elif report.success:
+            self._action.set_succeeded(result, report.message)
+        else:
+            self._action.set_aborted(result, report.message)
+
+
+def _report_fields(r: ArrangeReport) -> dict[str, Any]:
+    return dict(success=r.success, message=r.message, n_moves=r.n_moves, n_replans=r.n_replans,
+                faults=list(r.faults), final_state_yaml=r.final_state_yaml, elapsed_s=r.elapsed_s)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="tube-exec", description="The real-time executive and arrange flow.")
+    parser.add_argument("--config", type=Path, default=None, help="arrange config (default config/arrange.yaml)")
+    args, _ros_args = parser.parse_known_args(argv)
+    try:
+        cfg = load_arrange_config(args.config)
+        from tube_exec.cell_executor import build_executor  # the EGM + CAN executor of this cell
+
+        executor = build_executor()
+    except TubeError as exc:
+        print(f"tube-exec: {exc}", file=sys.stderr)
+        return 2
+    import rospy
+
+    rospy.init_node("tube_exec", disable_signals=False)
+    try:
+        executor.start(rospy)
+        ExecNode(rospy, cfg, executor)
+        rospy.spin()
+    finally:
+        executor.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
