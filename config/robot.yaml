@@ -42,16 +42,16 @@ planning_limits_rad:
 # checks must skip them (found by sampling 1500 random configurations: in contact in all of them,
 # or, for the two fingers, touching exactly when closed on nothing). Parent-child pairs are skipped too.
 disabled_collision_pairs:
-  - [yumi_link_5_{s}, yumi_link_7_{s}]
-  - [yumi_link_6_{s}, gripper_{s}_base]
-  - [gripper_{s}_finger_r, gripper_{s}_finger_l]
+  - ["yumi_link_5_{s}", "yumi_link_7_{s}"]
+  - ["yumi_link_6_{s}", "gripper_{s}_base"]
+  - ["gripper_{s}_finger_r", "gripper_{s}_finger_l"]
 
 # Where racks may stand: the region in front of the robot that both arms reach with the gripper
 # pointing straight down, at tube-grasp heights (see tests/sim/test_urdf.py). A rack whose
 # footprint leaves it is "out of reach".
 workspace_world_m:
   x: [0.25, 0.55]                    # [m]
-  y: [-0.35, 0.35]                   # [m]
+  y: [-0.30, 0.30]                   # [m]
 
 gripper:
   max_opening_m: 0.05                # [m] both fingers (2 x 0.025)

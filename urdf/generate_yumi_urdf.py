@@ -59,6 +59,11 @@ MATERIALS = {"yumi_grey": "0.86 0.86 0.84 1", "yumi_dark": "0.30 0.30 0.32 1", "
 ARM_GREY, JOINT_DARK, GRIPPER_DARK = "yumi_grey", "yumi_dark", "gripper_dark"
 
 
+#: A negligible inertial for frame-only links: without one, pybullet would give them 1 kg.
+_TINY_INERTIAL = ('    <inertial><mass value="1e-06"/>'
+                  '<inertia ixx="1e-09" ixy="0" ixz="0" iyy="1e-09" iyz="0" izz="1e-09"/></inertial>\n')
+
+
 def _f(values) -> str:
     return " ".join(f"{v:.6g}" if abs(v) > 1e-12 else "0" for v in values)
 
@@ -174,7 +179,8 @@ def _arm(side: str) -> str:
         out.append(_link(finger, pad, JOINT_DARK, 0.01, FINGER_PAD_CENTER_M, _box_inertia(0.01, FINGER_PAD_SIZE_M)))
     tcp = f"yumi_tcp_{side}"
     out.append(_joint(f"yumi_tcp_{side}_joint", "fixed", flange, tcp, (0.0, 0.0, TCP_FROM_FLANGE_M), (0, 0, 0)))
-    out.append(f'  <link name="{tcp}"/>  <!-- TCP between the fingertips (ABB tool data, orientation = flange) -->\n')
+    out.append(f'  <link name="{tcp}">  <!-- TCP between the fingertips (ABB tool data, orientation = flange) -->\n'
+               + _TINY_INERTIAL + "  </link>\n")
     return "".join(out)
 
 
@@ -199,7 +205,7 @@ def render() -> str:
         *(f'  <material name="{n}"><color rgba="{c}"/></material>\n' for n, c in MATERIALS.items()),
         '  <link name="world"/>\n',
         _joint("yumi_base_link_joint", "fixed", "world", "yumi_base_link", (0, 0, 0), (0, 0, 0)),
-        '  <link name="yumi_base_link"/>\n',
+        '  <link name="yumi_base_link">\n' + _TINY_INERTIAL + "  </link>\n",
         _joint("yumi_body_joint", "fixed", "yumi_base_link", "yumi_body", (0, 0, 0), (0, 0, 0)),
         _link("yumi_body", body, ARM_GREY, 15.0, (-0.05, 0.0, 0.15), (0.35, 0.3, 0.3)),
         _arm("l"),

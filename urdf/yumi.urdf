@@ -13,7 +13,9 @@
     <child link="yumi_base_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
   </joint>
-  <link name="yumi_base_link"/>
+  <link name="yumi_base_link">
+    <inertial><mass value="1e-06"/><inertia ixx="1e-09" ixy="0" ixz="0" iyy="1e-09" iyz="0" izz="1e-09"/></inertial>
+  </link>
   <joint name="yumi_body_joint" type="fixed">
     <parent link="yumi_base_link"/>
     <child link="yumi_body"/>
@@ -413,7 +415,9 @@
     <child link="yumi_tcp_l"/>
     <origin xyz="0 0 0.1142" rpy="0 0 0"/>
   </joint>
-  <link name="yumi_tcp_l"/>  <!-- TCP between the fingertips (ABB tool data, orientation = flange) -->
+  <link name="yumi_tcp_l">  <!-- TCP between the fingertips (ABB tool data, orientation = flange) -->
+    <inertial><mass value="1e-06"/><inertia ixx="1e-09" ixy="0" ixz="0" iyy="1e-09" iyz="0" izz="1e-09"/></inertial>
+  </link>
   <joint name="yumi_joint_1_r" type="revolute">
     <parent link="yumi_body"/>
     <child link="yumi_link_1_r"/>
@@ -774,5 +778,7 @@
     <child link="yumi_tcp_r"/>
     <origin xyz="0 0 0.1142" rpy="0 0 0"/>
   </joint>
-  <link name="yumi_tcp_r"/>  <!-- TCP between the fingertips (ABB tool data, orientation = flange) -->
+  <link name="yumi_tcp_r">  <!-- TCP between the fingertips (ABB tool data, orientation = flange) -->
+    <inertial><mass value="1e-06"/><inertia ixx="1e-09" ixy="0" ixz="0" iyy="1e-09" iyz="0" izz="1e-09"/></inertial>
+  </link>
 </robot>
