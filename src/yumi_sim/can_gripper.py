@@ -168,15 +168,17 @@ class SimGripper:
         world.command_fingers(self.arm, self._target_m, self._force_limit_n)
 
     def raise_fault(self, code: int, now_s: float, world: FingerWorld, detail: int = 0) -> None:
-        """Latch fault ``code``: hold the present opening (keeping the force limit, so a
-        held tube stays held), refuse motion commands until CLEAR_FAULT."""
+        """Latch fault ``code``: stop an opening motion where it is (a grip keeps its target
+        and force, so that a held tube stays held); refuse motion commands until CLEAR_FAULT."""
         if not (1 <= int(code) <= 0xFF):
             raise TubeError(f"fault code {code!r} outside 1..255")
         if self._fault == int(code):
             return
         self._fault = int(code)
-        self._target_m = world.finger_opening_m(self.arm)
-        world.command_fingers(self.arm, self._target_m, self._force_limit_n)
+        if self._motion not in (Opcode.CLOSE, Opcode.GRIP):
+            # Stop where the fingers are; a grip keeps squeezing so that the tube stays held.
+            self._target_m = world.finger_opening_m(self.arm)
+            world.command_fingers(self.arm, self._target_m, self._force_limit_n)
         self._out.append(FaultFrame(self.node, self._fault, True, detail))
         self._next_status_s = -math.inf
 
