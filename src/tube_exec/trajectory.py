@@ -1,0 +1,211 @@
+"""Time-optimal parameterisation of joint paths with TOPP-RA: the one adapter (ROS-free).
+
+TOPP-RA returns ``None`` when it cannot parameterise a path; here that becomes a
+:class:`TimingResult` with a status and a reason. The successful result is sampled once on the
+controller's 4 ms grid into read-only arrays, so the real-time loop only indexes.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from tube_exec.limits import ArmLimits
+
+__all__ = ["TimingStatus", "TimedTrajectory", "TimingResult", "time_parameterize"]
+
+# toppra logs at INFO/DEBUG on import and per call; keep library code quiet.
+logging.getLogger("toppra").setLevel(logging.WARNING)
+
+
+class TimingStatus(Enum):
+    """Outcome of :func:`time_parameterize`."""
+
+    OK = "ok"
+    INVALID_PATH = "invalid_path"  # wrong shape, non-finite, outside position limits
+    INFEASIBLE = "infeasible"  # TOPP-RA found no parameterisation (its None)
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class TimedTrajectory:
+    """A joint trajectory sampled every ``dt_s`` from t = 0 to ``duration_s`` inclusive.
+
+    Attributes:
+        dt_s: sample period [s].
+        duration_s: TOPP-RA's time-optimal duration [s] (jerk-unlimited).
+        q_rad: (M, 7) positions [rad]; row k is at t = k * dt_s. Without smoothing the last
+            row is at duration_s; with it, (M - 1) * dt_s exceeds duration_s by the window.
+        dq_rad_s: (M, 7) velocities [rad/s].
+        ddq_rad_s2: (M, 7) accelerations [rad/s^2].
+    """
+
+    dt_s: float
+    duration_s: float
+    q_rad: np.ndarray
+    dq_rad_s: np.ndarray
+    ddq_rad_s2: np.ndarray
+
+    @property
+    def n_samples(self) -> int:
+        """Number of rows M."""
+        return int(self.q_rad.shape[0])
+
+
+@dataclass(frozen=True)
+class TimingResult:
+    """What :func:`time_parameterize` returns.
+
+    Attributes:
+        status: OK or why not.
+        reason: one readable line ("" when OK).
+        trajectory: the sampled trajectory when OK, else None.
+        compute_time_s: wall time spent in TOPP-RA and sampling [s].
+    """
+
+    status: TimingStatus
+    reason: str
+    trajectory: TimedTrajectory | None
+    compute_time_s: float
+
+    @property
+    def ok(self) -> bool:
+        """True when a trajectory was found."""
+        return self.status is TimingStatus.OK
+
+
+def _fail(status: TimingStatus, reason: str, t0: float) -> TimingResult:
+    return TimingResult(status, reason, None, time.perf_counter() - t0)
+
+
+def time_parameterize(
+    waypoints_rad,
+    limits: ArmLimits,
+    *,
+    dt_s: float = 0.004,
+    velocity_scale: float = 1.0,
+    acceleration_scale: float = 1.0,
+    jerk_limited: bool = True,
+) -> TimingResult:
+    """Time-parameterise a joint path through ``waypoints_rad`` at rest at both ends.
+
+    The geometric path is a natural cubic spline through the waypoints over their cumulative
+    joint-space chord length; TOPP-RA finds the fastest timing under the scaled velocity and
+    acceleration limits.
+
+    Args:
+        waypoints_rad: (N >= 2, 7) joint waypoints, chain order [rad].
+        limits: the arm's limits.
+        dt_s: sample period of the result [s] (the EGM cycle, 0.004).
+        velocity_scale: fraction of the velocity limits to use, in (0, 1].
+        acceleration_scale: fraction of the acceleration limits to use, in (0, 1].
+        jerk_limited: smooth the time-optimal samples with a moving average whose length
+            bounds the jerk by the arm's jerk limits (``duration_s`` stays TOPP-RA's optimum;
+            the samples run longer by the averaging window).
+
+    Returns:
+        A :class:`TimingResult`; never None, never raises for a bad path.
+    """
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    t0 = time.perf_counter()
+    if not (0 < velocity_scale <= 1 and 0 < acceleration_scale <= 1 and dt_s > 0):
+        raise ValueError("velocity_scale and acceleration_scale must be in (0, 1], dt_s > 0")
+    wp = np.asarray(waypoints_rad, dtype=float)
+    if wp.ndim != 2 or wp.shape[1] != 7 or wp.shape[0] < 2:
+        return _fail(TimingStatus.INVALID_PATH, f"expected (N>=2, 7) waypoints, got shape {wp.shape}", t0)
+    if not np.all(np.isfinite(wp)):
+        return _fail(TimingStatus.INVALID_PATH, "a waypoint is not finite", t0)
+    for i, q in enumerate(wp):
+        if not limits.contains(q, 1e-9):
+            j = int(np.argmax(np.maximum(limits.lower_rad - q, q - limits.upper_rad)))
+            return _fail(TimingStatus.INVALID_PATH, f"waypoint {i} joint {j} = {q[j]:.4f} rad is outside its limits", t0)
+    # drop repeated waypoints: a zero-length segment has no direction
+    seg = np.linalg.norm(np.diff(wp, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-9])
+    wp = wp[keep]
+    if wp.shape[0] < 2:  # nothing to move: a single sample at rest
+        z = np.zeros((1, 7))
+        return TimingResult(TimingStatus.OK, "", TimedTrajectory(dt_s, 0.0, _ro(wp[:1]), _ro(z), _ro(z)), time.perf_counter() - t0)
+    ss = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(wp, axis=0), axis=1))])
+    path = ta.SplineInterpolator(ss, wp, bc_type="natural")  # two waypoints: a straight line
+    v = np.asarray(limits.velocity_rad_s) * velocity_scale
+    a = np.asarray(limits.acceleration_rad_s2) * acceleration_scale
+    n_grid = int(min(1000, max(100, 60 * wp.shape[0])))
+    instance = algo.TOPPRA(
+        [constraint.JointVelocityConstraint(np.c_[-v, v]), constraint.JointAccelerationConstraint(np.c_[-a, a])],
+        path,
+        gridpoints=np.linspace(0.0, ss[-1], n_grid),
+        parametrizer="ParametrizeConstAccel",
+    )
+    try:
+        traj = instance.compute_trajectory(0.0, 0.0)
+    except Exception as exc:  # toppra raises assorted errors on degenerate input
+        return _fail(TimingStatus.INFEASIBLE, f"TOPP-RA failed: {type(exc).__name__}: {exc}", t0)
+    if traj is None:
+        code = getattr(getattr(instance, "problem_data", None), "return_code", "unknown")
+        return _fail(TimingStatus.INFEASIBLE, f"TOPP-RA found no parameterisation ({code})", t0)
+    duration = float(traj.duration)
+    n = int(np.floor(duration / dt_s + 1e-9)) + 1
+    ts = np.minimum(np.arange(n + 1) * dt_s, duration)
+    if ts[-2] >= duration - 1e-12:
+        ts = ts[:-1]
+    q = traj(ts)
+    dq = traj(ts, 1)
+    ddq = traj(ts, 2)
+    q[0], q[-1] = wp[0], wp[-1]
+    dq[0] = dq[-1] = 0.0
+    ddq[-1] = 0.0
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(ddq))):
+        return _fail(TimingStatus.INFEASIBLE, "TOPP-RA returned non-finite samples", t0)
+    if not np.all([limits.contains(row, 1e-6) for row in q]):
+        return _fail(TimingStatus.INVALID_PATH, "the spline through the waypoints leaves the position limits", t0)
+    if jerk_limited:
+        q, dq, ddq = _box_smooth(q, dq, ddq, _box_length(ddq, limits, dt_s))
+    result = TimedTrajectory(dt_s, duration, _ro(q), _ro(dq), _ro(ddq))
+    return TimingResult(TimingStatus.OK, "", result, time.perf_counter() - t0)
+
+
+def _box_length(ddq: np.ndarray, limits: ArmLimits, dt_s: float) -> int:
+    """Samples of the moving average that bounds the jerk by the arm's jerk limits.
+
+    After a moving average over T the jerk is (a(t) - a(t - T)) / T, at most the range of a
+    joint's acceleration over T: T = max over joints of range / jerk limit.
+    """
+    spread = np.ptp(np.concatenate([ddq, np.zeros((1, 7))]), axis=0)
+    ramp_s = float(np.max(spread / np.asarray(limits.jerk_rad_s3)))
+    return max(1, int(np.ceil(ramp_s / dt_s)) + 1)
+
+
+def _box_smooth(q, dq, ddq, n: int):
+    """Moving average of n samples over a trajectory held at rest before and after.
+
+    A moving average is a convex combination, so velocities and accelerations stay within the
+    bounds they had; each acceleration jump becomes a ramp over n samples (bounded jerk), and
+    the motion takes (n - 1) samples longer.
+    """
+    if n <= 1:
+        return q, dq, ddq
+
+    def avg(x, pad_first, pad_last):
+        padded = np.vstack([np.tile(pad_first, (n - 1, 1)), x, np.tile(pad_last, (n - 1, 1))])
+        c = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), padded]), axis=0)
+        return (c[n:] - c[:-n]) / n
+
+    z = np.zeros(7)
+    qs = avg(q, q[0], q[-1])
+    qs[0], qs[-1] = q[0], q[-1]
+    dqs = avg(dq, z, z)
+    dqs[0] = dqs[-1] = 0.0
+    return qs, dqs, avg(ddq, z, z)
