@@ -5,8 +5,6 @@ grasps:
   tilts_deg: [0.0, 12.0, -12.0]     # [deg] approach tilt about the finger closing axis
   clearance_m: 0.004          # [m] finger opening beyond the tube diameter, per side
   grip_force_n: 8.0           # [N] grip force
-grasp_reasoning:
-  collision_margin_m: 0.0     # [m] extra distance kept from obstacles at static grasp poses
 motion:
   linear_length_m: 0.10       # [m] pick-up / place-down straight segment along the hole axis (Text S8)
   linear_step_m: 0.005        # [m] Cartesian spacing of the linear segments' waypoints
@@ -17,6 +15,7 @@ motion:
   ompl_range_rad: 0.3         # [rad] RRT step length in joint space
   max_config_pairs: 3         # configuration pairs tried per move before it counts as failed
   simplify_time_s: 0.2        # [s] OMPL path simplification budget
+  penetration_tolerance_m: 0.0002   # [m] contact depth below which touching is not a collision
 ik:
   tolerance_m: 2.0e-5         # [m] position tolerance (the requirement is 1e-4)
   tolerance_rad: 2.0e-4       # [rad] orientation tolerance (the requirement is 1.745e-3)

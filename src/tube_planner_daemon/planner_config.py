@@ -51,7 +51,7 @@ class MotionConfig:
     ompl_range_rad: float  # [rad]
     max_config_pairs: int
     simplify_time_s: float  # [s]
-    collision_margin_m: float  # [m]
+    penetration_tolerance_m: float  # [m]
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,6 @@ def parse_planner_config(raw: Any) -> PlannerConfig:
     if not isinstance(raw, dict):
         raise ConfigError("planner", "expected a mapping")
     g = _section(raw, "grasps")
-    gr = _section(raw, "grasp_reasoning")
     m = _section(raw, "motion")
     k = _section(raw, "ik")
     e = _section(raw, "effort")
@@ -135,7 +134,7 @@ def parse_planner_config(raw: Any) -> PlannerConfig:
             ompl_range_rad=require_number(m, "ompl_range_rad", "planner.motion", minimum=0.01, maximum=3.0),
             max_config_pairs=int(require_number(m, "max_config_pairs", "planner.motion", minimum=1, maximum=100, integer=True)),
             simplify_time_s=require_number(m, "simplify_time_s", "planner.motion", minimum=0.0, maximum=10.0),
-            collision_margin_m=require_number(gr, "collision_margin_m", "planner.grasp_reasoning", minimum=0.0, maximum=0.02),
+            penetration_tolerance_m=require_number(m, "penetration_tolerance_m", "planner.motion", minimum=0.0, maximum=0.005),
         ),
         ik=IKConfig(
             tolerance_m=require_number(k, "tolerance_m", "planner.ik", minimum=1e-8, maximum=1e-4),
