@@ -1,0 +1,39 @@
+# Rack and tube recognition (tube_vision). Lengths in metres, angles in radians.
+# World frame: on the table top under the robot's foot, x forward, y left, z up (config/robot.yaml).
+workspace_world_m:            # points outside this box are ignored
+  x: [0.10, 0.75]
+  y: [-0.45, 0.45]
+  z: [-0.03, 0.30]
+table_z_world_m: estimate     # [m] height of the table top, or `estimate` (mode of the cloud's heights)
+above_table_min_m: 0.004      # [m] points lower than this above the table are the table
+non_finite_points: reject     # [reject|drop] what to do with NaN / inf points in the cloud
+segmentation:
+  voxel_m: 0.002              # [m] voxel size of the downsampled cloud used for DBSCAN
+  dbscan_eps_m: 0.006         # [m] DBSCAN neighbourhood radius
+  dbscan_min_points: 6        # DBSCAN core-point threshold (downsampled points)
+  min_rack_fraction: 0.5      # a cluster is a rack candidate if both extents exceed this share of the smallest rack
+rack:
+  rack_types: [rack_5x10, rack_5x6]   # keys of config/racks.yaml that may appear
+  band_m: 0.0015              # [m] half-thickness of the slab around the rack top used for the fit
+  size_tolerance_m: 0.012     # [m] measured extents may differ this much from a rack type's size
+  template_spacing_m: 0.0005  # [m] sample spacing of the rack-top template
+  icp_max_distance_m: [0.006, 0.003, 0.0015]   # [m] coarse-to-fine ICP correspondence distances
+  icp_iterations: 30          # per stage
+  min_fitness: 0.70           # [0, 1] share of rack-top points within the last ICP distance, below: poor fit
+  max_rmse_m: 0.0008          # [m] ICP inlier RMSE above this: poor fit
+  symmetry_margin: 0.02       # fitness difference below which two yaw candidates are a geometric tie
+  reference_yaw_rad: 0.0      # [rad] ties (the rack's 180 deg symmetry) resolve to the rack x axis closest to this
+  max_racks: 2                # more rack-sized clusters than this: "several racks"
+  names: [main, target]       # rack names, given in order of distance from name_origin_world_m
+  name_origin_world_m: [0.40, 0.0]
+classifier:
+  model: models/tube_classifier.pt   # relative to the repository root (or absolute)
+  confidence_threshold: 0.90  # [0, 1] below this a hole is unknown ('?'), never guessed
+  xy_cells: 8                 # voxel grid across one hole cell (both x and y)
+  z_cells: 26                 # voxel grid along the hole axis
+  z_max_m: 0.13               # [m] top of the column above the rack bottom
+  inset_m: 0.0003             # [m] shrink the hole cell by this much on each side (keeps walls out)
+tube_types:                   # type character of the problem format -> tube type of config/tubes.yaml
+  "1": blue_cap_16x100
+  "2": red_cap_13x75
+  "3": purple_cap_15x90
