@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import random
+import re
 import struct
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -170,3 +172,22 @@ def test_fuzzed_frames_never_crash_and_errors_are_counted():
     assert sum(kinds.values()) - kinds.get("unsendable", 0) == 100_000
     assert set(kinds) == {"ok", "unsendable", "bad_dlc", "bad_value", "foreign_id", "extended_id"}
     assert kinds["bad_dlc"] > 1000 and kinds["bad_value"] > 1000 and kinds["ok"] > 1000
+
+
+def test_the_documented_example_decodes_as_described():
+    # docs/can_protocol.md, "Example": every frame line there decodes to what its comment says.
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "can_protocol.md").read_text()
+    block = doc.split("## Example", 1)[1].split("```")[1]
+    frames = []
+    for line in block.splitlines():
+        m = re.match(r"\s*0x([0-9A-F]{3})\s+\[(\d)\]\s+((?:[0-9A-F]{2} ?)+)", line)
+        if m:
+            data = bytes.fromhex(m.group(3))
+            assert len(data) == int(m.group(2))
+            frames.append(decode(int(m.group(1), 16), data))
+    assert frames == [
+        CommandFrame(1, Opcode.GRIP, 7, 1600 * WIDTH_LSB_M, 1000 * 0.01),
+        StatusFrame(1, 1600 * WIDTH_LSB_M, 0.0, StatusFlag.MOVING, 7, Opcode.GRIP, 0),
+        StatusFrame(1, 1600 * WIDTH_LSB_M, 1000 * 0.01, StatusFlag.OBJECT_HELD | StatusFlag.DONE, 7, Opcode.GRIP, 0),
+        HeartbeatFrame(1, 1, 42),
+    ]

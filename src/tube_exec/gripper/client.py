@@ -86,7 +86,8 @@ class GripperResult:
         width_m: opening at the end [m] (nan when no status was received).
         force_n: grip force at the end [N] (nan when no status was received).
         fault_code: latched device fault code, 0 when none.
-        elapsed_s: from sending the command to the result [s].
+        elapsed_s: from the call to the result [s].
+        ack_s: from sending the command to the status that acknowledged it [s] (nan if none).
         reason: one line for the log, naming the problem when not ``ok``.
     """
 
@@ -97,6 +98,7 @@ class GripperResult:
     force_n: float
     fault_code: int
     elapsed_s: float
+    ack_s: float
     reason: str
 
     @property
@@ -339,7 +341,7 @@ class CanGripper:
             object_lost=self._object_lost,
         )
 
-    def _result(self, outcome: GripperOutcome, t0: float, reason: str) -> GripperResult:
+    def _result(self, outcome: GripperOutcome, t0: float, reason: str, ack_s: float = math.nan) -> GripperResult:
         st = self._status
         return GripperResult(
             outcome=outcome,
@@ -349,14 +351,15 @@ class CanGripper:
             force_n=st.force_n if st else math.nan,
             fault_code=self._fault_code,
             elapsed_s=time.monotonic() - t0,
+            ack_s=ack_s,
             reason=reason,
         )
 
-    def _fault_result(self, t0: float) -> GripperResult:
+    def _fault_result(self, t0: float, ack_s: float = math.nan) -> GripperResult:
         if self._fault == FAULT_HEARTBEAT:
-            return self._result(GripperOutcome.HEARTBEAT, t0, f"{self.arm.value} gripper: heartbeat missing")
+            return self._result(GripperOutcome.HEARTBEAT, t0, f"{self.arm.value} gripper: heartbeat missing", ack_s)
         return self._result(
-            GripperOutcome.FAULT, t0, f"{self.arm.value} gripper: fault {_fault_label(self._fault_code)}"
+            GripperOutcome.FAULT, t0, f"{self.arm.value} gripper: fault {_fault_label(self._fault_code)}", ack_s
         )
 
     def _command(self, opcode: Opcode, width_m: float, force_n: float) -> GripperResult:
@@ -391,23 +394,25 @@ class CanGripper:
         timing = self._config.timing
         ack_deadline = t_send + timing.ack_timeout_s
         done_deadline = t_send + timing.command_timeout_s
-        acked = False
+        ack_s = math.nan
         with self._cond:
             while True:
                 if self._fault_gen != fault_gen and self._fault is not None:
-                    return self._fault_result(t0)
+                    return self._fault_result(t0, ack_s)
                 st = self._status
                 if st is not None and self._status_stamp_s >= t_send and st.seq == seq:
-                    acked = True
+                    if math.isnan(ack_s):
+                        ack_s = self._status_stamp_s - t_send
                     if st.rejected:
                         return self._result(
-                            GripperOutcome.REJECTED, t0, f"{self.arm.value} gripper refused {opcode.name.lower()}"
+                            GripperOutcome.REJECTED, t0, f"{self.arm.value} gripper refused {opcode.name.lower()}", ack_s
                         )
                     if st.done:
-                        return self._judge(opcode, width_m, st, t0)
+                        return self._judge(opcode, width_m, st, t0, ack_s)
                 if self._stop.is_set():
                     raise StateError(f"{self.arm.value} gripper: shut down while waiting")
                 now = time.monotonic()
+                acked = not math.isnan(ack_s)
                 if not acked and now >= ack_deadline:
                     return self._result(
                         GripperOutcome.TIMEOUT,
@@ -419,19 +424,21 @@ class CanGripper:
                         GripperOutcome.TIMEOUT,
                         t0,
                         f"{self.arm.value} gripper: {opcode.name.lower()} not done within {timing.command_timeout_s} s",
+                        ack_s,
                     )
-                self._cond.wait(min(done_deadline, ack_deadline if not acked else done_deadline) - now)
+                self._cond.wait((done_deadline if acked else ack_deadline) - now)
 
-    def _judge(self, opcode: Opcode, width_m: float, st: StatusFrame, t0: float) -> GripperResult:
+    def _judge(self, opcode: Opcode, width_m: float, st: StatusFrame, t0: float, ack_s: float) -> GripperResult:
         g = self._config.grip
         name = self.arm.value
         if opcode == Opcode.OPEN:
             if abs(st.width_m - width_m) <= g.width_tolerance_m:
-                return self._result(GripperOutcome.OK, t0, f"{name} gripper open at {st.width_m * 1e3:.2f} mm")
+                return self._result(GripperOutcome.OK, t0, f"{name} gripper open at {st.width_m * 1e3:.2f} mm", ack_s)
             return self._result(
                 GripperOutcome.BLOCKED,
                 t0,
                 f"{name} gripper stopped at {st.width_m * 1e3:.2f} mm, asked {width_m * 1e3:.2f} mm",
+                ack_s,
             )
         if opcode == Opcode.GRIP:
             if not st.object_held:
@@ -440,24 +447,29 @@ class CanGripper:
                     t0,
                     f"{name} gripper closed to {st.width_m * 1e3:.2f} mm without an object "
                     f"(expected {width_m * 1e3:.2f} mm)",
+                    ack_s,
                 )
             if abs(st.width_m - width_m) > g.object_width_tolerance_m:
                 return self._result(
                     GripperOutcome.UNEXPECTED_WIDTH,
                     t0,
                     f"{name} gripper holds an object {st.width_m * 1e3:.2f} mm wide, expected {width_m * 1e3:.2f} mm",
+                    ack_s,
                 )
             self._holding = True
             return self._result(
-                GripperOutcome.OK, t0, f"{name} gripper holds an object at {st.width_m * 1e3:.2f} mm, {st.force_n:.1f} N"
+                GripperOutcome.OK,
+                t0,
+                f"{name} gripper holds an object at {st.width_m * 1e3:.2f} mm, {st.force_n:.1f} N",
+                ack_s,
             )
         if opcode == Opcode.CLOSE:
             self._holding = st.object_held
         if opcode == Opcode.CLEAR_FAULT:
             if st.fault_active:
-                return self._fault_result(t0)
+                return self._fault_result(t0, ack_s)
             self._fault, self._fault_code = None, 0
-        return self._result(GripperOutcome.OK, t0, f"{name} gripper {opcode.name.lower()} done")
+        return self._result(GripperOutcome.OK, t0, f"{name} gripper {opcode.name.lower()} done", ack_s)
 
     # ------------------------------------------------------------------ receive thread
     def _receive_loop(self) -> None:
