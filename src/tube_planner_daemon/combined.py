@@ -257,13 +257,14 @@ class CombinedPlanner:
                 continue
             for k, pair in enumerate(gr.pairs):
                 t2 = time.perf_counter()
-                plan, why, q_end = self._motion_for_pair(arm, move, tube, cands, pair, q[arm], occ)
+                plan, why, q_end, methods = self._motion_for_pair(arm, move, tube, cands, pair, q[arm], occ)
                 mp_time += time.perf_counter() - t2
                 if plan is not None:
                     steps = tuple(home_steps) + plan
                     q_after = {arm: q_end, other: self.home[other]}
                     info = {"tube_type_name": tube.name, "pick_grasp": pair.pick_id, "place_grasp": pair.place_id,
-                            "pair_index": k, "gr_time_s": round(gr_time, 4), "mp_time_s": round(mp_time, 4)}
+                            "pair_index": k, "gr_time_s": round(gr_time, 4), "mp_time_s": round(mp_time, 4),
+                            "methods": methods}
                     mp = MovePlan(tube_type=move.tube_type, from_hole=move.src, to_hole=move.dst, arm=arm,
                                   grasp=cands[pair.pick_id].spec, steps=steps, info=info)
                     return MoveOutcome(mp, "", "", tuple(reasonings), q_after, gr_time, mp_time)
@@ -280,7 +281,11 @@ class CombinedPlanner:
 
     def _motion_for_pair(self, arm: Arm, move: TaskMove, tube: TubeType, cands: Sequence[GraspCandidate],
                          pair: ConfigPair, q_arm: Sequence[float], occ: Mapping[HoleRef, TubeType]):
-        """Every segment of one configuration pair, checked; returns (steps, '', q_end) or (None, why, None)."""
+        """Every segment of one configuration pair, checked.
+
+        Returns:
+            (steps, '', q_end, methods) on success, (None, why, None, {}) on failure.
+        """
         world, motion, m = self.world, self.motion, self.cfg.motion
         g_pick = cands[pair.pick_id].spec
         g_place = cands[pair.place_id].spec
@@ -288,10 +293,10 @@ class CombinedPlanner:
         axis_dst = world.hole_pose(move.dst)[:3, 2]
         up_pick = motion.linear(arm, np.asarray(pair.q_pick_rad), axis_src, m.linear_length_m)
         if not up_pick.ok:
-            return None, f"pick-up: {up_pick.reason}", None
+            return None, f"pick-up: {up_pick.reason}", None, {}
         up_place = motion.linear(arm, np.asarray(pair.q_place_rad), axis_dst, m.linear_length_m)
         if not up_place.ok:
-            return None, f"place-down: {up_place.reason}", None
+            return None, f"place-down: {up_place.reason}", None, {}
         up_pick_wp = np.asarray(up_pick.waypoints_rad)
         up_place_wp = np.asarray(up_place.waypoints_rad)
         occ_mid = dict(occ)
@@ -307,33 +312,33 @@ class CombinedPlanner:
             world.set_gripper(arm, g_pick.width_m)
             why = motion.check_path(arm, up_pick_wp[::-1], None)
             if why:
-                return None, f"descend_pick: {why}", None
+                return None, f"descend_pick: {why}", None, {}
             # Tube in hand: fingers closed on it, the tube follows the TCP.
             world.set_tubes(occ_mid)
             world.set_gripper(arm, tube.diameter_m)
             world.attach(arm, tube, T_tcp_tube)
             why = motion.check_path(arm, up_pick_wp, tube_axis_tcp)
             if why:
-                return None, f"lift: {why}", None
+                return None, f"lift: {why}", None, {}
             why = motion.check_path(arm, up_place_wp[::-1], tube_axis_tcp)
             if why:
-                return None, f"descend_place: {why}", None
+                return None, f"descend_place: {why}", None, {}
             transit = motion.transit(arm, up_pick_wp[-1], up_place_wp[-1], tube_axis_tcp)
             if not transit.ok:
-                return None, f"transit: {transit.reason}", None
+                return None, f"transit: {transit.reason}", None, {}
             # Released: the tube stands in its new hole, the fingers open.
             world.detach()
             world.set_tubes(occ_after)
             world.set_gripper(arm, g_place.width_m)
             why = motion.check_path(arm, up_place_wp, None)
             if why:
-                return None, f"retreat: {why}", None
+                return None, f"retreat: {why}", None, {}
             # Approach from where the arm is, empty-handed, fingers open, tube in its source hole.
             world.set_tubes(occ)
             world.set_gripper(arm, g_pick.width_m)
             approach = motion.transit(arm, np.asarray(q_arm), up_pick_wp[-1], None)
             if not approach.ok:
-                return None, f"approach: {approach.reason}", None
+                return None, f"approach: {approach.reason}", None, {}
         finally:
             world.detach()
         tup = lambda wp: tuple(tuple(float(v) for v in q) for q in wp)  # noqa: E731
@@ -348,7 +353,8 @@ class CombinedPlanner:
             GripperStep("release", arm, "open", g_place.width_m),
             JointPathStep("retreat", arm, tup(up_place_wp), linear=True),
         )
-        return steps, "", tuple(float(v) for v in up_place_wp[-1])
+        methods = {"approach": approach.method, "transit": transit.method}
+        return steps, "", tuple(float(v) for v in up_place_wp[-1]), methods
 
     def home_step(self, arm: Arm, q_arm: Sequence[float], q_other: Sequence[float],
                   state: TaskState) -> tuple[JointPathStep | None, str]:

@@ -156,29 +156,38 @@ def draw_exploration(record: ExplorationRecord, path: str | Path, title: str = "
             tps[a.tp] = a
         else:
             by_tp.setdefault(a.tp, {}).setdefault(a.step, {})[a.kind] = a
+    # Layout first: a re-planned TP starts from the present state, i.e. where the last one failed.
+    layout: list[tuple[int, float, list[tuple[int, str, Attempt | None, Attempt | None]]]] = []
+    x = 0.0
+    for k in sorted(tps):
+        steps = by_tp.get(k, {})
+        drawn = []
+        for j in sorted(steps):
+            gr, mp = steps[j].get("GR"), steps[j].get("MP")
+            colour = step_colour(gr, mp)
+            drawn.append((j, colour, gr, mp))
+            if colour != "blue":
+                break
+        layout.append((k, x, drawn))
+        x += sum(1.0 for d in drawn if d[1] == "blue")
+    max_x = max([start + len(drawn) for _, start, drawn in layout] + [1.0])
     n_rows = max(1, len(tps))
-    n_cols = max([len(s) for s in by_tp.values()] + [1])
-    fig, ax = plt.subplots(figsize=(2.0 + 1.6 * n_cols, 0.9 + 0.75 * n_rows))
-    ax.set_xlim(-1.2, n_cols + 0.6)
-    ax.set_ylim(-n_rows + 0.4, 0.8)
+    fig, ax = plt.subplots(figsize=(2.5 + 1.1 * max_x, 1.4 + 0.75 * n_rows))
+    ax.set_xlim(-1.3, max_x + 0.4)
+    ax.set_ylim(-n_rows + 0.3, 0.8)
     ax.axis("off")
     prev_fail: tuple[float, float] | None = None
-    start_x = 0.0
-    for row, k in enumerate(sorted(tps)):
+    for row, (k, start, drawn) in enumerate(layout):
         y = -row
         tp = tps[k]
-        ax.text(-1.1, y, f"{tp.attempt_id}\n{tp.outcome}", va="center", ha="left", fontsize=8, weight="bold")
-        steps = by_tp.get(k, {})
-        # A re-planned TP starts from the present state: the step index where the last one failed.
-        x = start_x
+        ax.text(-1.25, y, f"{tp.attempt_id}\n{tp.outcome}", va="center", ha="left", fontsize=8, weight="bold")
+        x = start
         if prev_fail is not None:
             ax.annotate("", xy=(x, y + 0.12), xytext=prev_fail,
                         arrowprops=dict(arrowstyle="->", linestyle="--", color=_COLOURS["blue"], lw=1.2))
         ax.plot([x], [y], "o", color="black", ms=4)
-        fail_at = None
-        for j in sorted(steps):
-            gr, mp = steps[j].get("GR"), steps[j].get("MP")
-            colour = step_colour(gr, mp)
+        prev_fail = None
+        for j, colour, gr, mp in drawn:
             ax.annotate("", xy=(x + 0.9, y), xytext=(x, y),
                         arrowprops=dict(arrowstyle="-|>", color=_COLOURS[colour], lw=2.0))
             label = (gr.attempt_id if gr else f"GR{k}.{j}") + ("\n" + mp.attempt_id if mp else "")
@@ -187,15 +196,12 @@ def draw_exploration(record: ExplorationRecord, path: str | Path, title: str = "
             if colour == "blue":
                 x += 1.0
             else:
-                fail_at = (x + 0.5, y - 0.05)
-                break
-        prev_fail = fail_at
-        start_x = x
+                prev_fail = (x + 0.5, y - 0.05)
     ax.legend(handles=[Line2D([0], [0], color=_COLOURS["blue"], lw=2, label="GR and MP succeeded"),
                        Line2D([0], [0], color=_COLOURS["orange"], lw=2, label="GR succeeded, MP failed"),
                        Line2D([0], [0], color=_COLOURS["red"], lw=2, label="GR failed"),
                        Line2D([0], [0], color=_COLOURS["blue"], lw=1.2, ls="--", label="re-exploration")],
-              loc="lower right", fontsize=7, frameon=False)
+              loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=4, fontsize=7, frameon=False)
     if title:
         ax.set_title(title, fontsize=9)
     path = Path(path)
