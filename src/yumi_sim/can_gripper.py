@@ -592,6 +592,11 @@ class CanGripperBridge:
         """The address the socketcand server listens on."""
         return self._server.host
 
+    @property
+    def closed(self) -> bool:
+        """True after :meth:`close`."""
+        return self._closed
+
     def stats(self) -> BridgeStats:
         """Counters since construction."""
         return BridgeStats(

@@ -126,6 +126,8 @@ class CellLoop:
                     done.set()
                 self.world.step()
                 self.sim_time_s += DT_S
+                if self.bridge.closed:
+                    break  # a test closed the bridge on purpose
                 self.bridge.tick(self.sim_time_s)
                 next_s += DT_S
                 delay = next_s - time.monotonic()

@@ -214,3 +214,20 @@ def test_unreachable_bus_is_one_clear_error():
     cfg = dataclasses.replace(cfg, bus=dataclasses.replace(cfg.bus, port=port, connect_timeout_s=0.5))
     with pytest.raises(ProtocolError, match=f"cannot reach socketcand at 127.0.0.1:{port}"):
         CanGripper(cfg, Arm.LEFT)
+
+
+def test_simulator_gone_is_a_heartbeat_fault_not_a_hang():
+    base = load_gripper_config()
+    world = KinematicFingers()
+    bridge = CanGripperBridge(world, base, port=0)
+    cfg = dataclasses.replace(base, bus=dataclasses.replace(base.bus, port=bridge.port))
+    events: queue.Queue = queue.Queue()
+    with CellLoop(world, bridge):
+        g = CanGripper(cfg, Arm.LEFT, on_fault=events.put)
+        try:
+            assert g.wait_ready(WAIT_S) and g.open(0.02).ok
+            bridge.close()  # the server goes away: the TCP connection closes
+            assert events.get(timeout=WAIT_S).name == FAULT_HEARTBEAT
+            assert g.open(0.03).outcome == GripperOutcome.HEARTBEAT
+        finally:
+            g.shutdown()
