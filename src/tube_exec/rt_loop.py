@@ -224,6 +224,8 @@ class RtLoop:
             return
         if fault.name in ROBOT_STOPPED_FAULTS:
             a.streamer.reset(a.feedback)  # the controller stopped: hold where it is
+        elif fault.name is FaultName.EGM_TIMEOUT:
+            a.streamer.reset(a.streamer.q_ref_rad)  # the controller holds our last reference
         else:
             a.streamer.stop()
         a.pending_start = None
@@ -240,7 +242,11 @@ class RtLoop:
             if a is None:
                 continue
             if kind == "start":
-                a.pending_start = (cmd[2], cmd[3])
+                if self.monitor.is_faulted(arm):  # refuse at once: the robot may be silent
+                    f = self.monitor.latched(arm)[0]
+                    self.events.append(LoopEvent("rejected", arm, cmd[2], f, f"fault latched: {f}"))
+                else:
+                    a.pending_start = (cmd[2], cmd[3])
             elif kind == "stop":
                 a.pending_start = None
                 a.streamer.stop()

@@ -19,7 +19,7 @@ step) it
    planned, motor/MCI/RAPID states, convergence, utilisation, collision info) to the sensor.
 
 :meth:`restart_session` is the operator's / RAPID's restart. :meth:`inject_overload`,
-:meth:`drop_packets`, :attr:`delay_s` and :meth:`silence` are the hooks the fault-injection
+:meth:`drop_packets`, :meth:`freeze_seqno`, :attr:`delay_s` and :meth:`silence` are the hooks the fault-injection
 service calls.
 """
 
@@ -138,6 +138,7 @@ class EgmControllerEmulator:
         self._drop_in = 0
         self._drop_out = 0
         self._overload = False
+        self._freeze = 0
         self.bad_datagrams = 0
         self.foreign_datagrams = 0
         self.dropped_datagrams = 0
@@ -203,6 +204,10 @@ class EgmControllerEmulator:
             self._drop_in += int(n)
         if outgoing:
             self._drop_out += int(n)
+
+    def freeze_seqno(self, n: int) -> None:
+        """Send the next ``n`` messages without advancing the seqno (a stale stream)."""
+        self._freeze += int(n)
 
     def silence(self) -> None:
         """Stop sending at once (a controller that went away) without ending the session."""
@@ -326,7 +331,10 @@ class EgmControllerEmulator:
             utilization_pct=util,
             collision_triggered=self.collision,
         )
-        self.seqno += 1
+        if self._freeze > 0:
+            self._freeze -= 1
+        else:
+            self.seqno += 1
         self.cycles += 1
         if self._drop_out > 0:
             self._drop_out -= 1

@@ -73,8 +73,8 @@ class Rig:
                 c.tick(t)
             self.clock.t = 100.0 + t
             self.loop.poll_once(wait_s if not any(c.sending for c in self.controllers.values()) else 0.05)
-            for arm in self.feedback:
-                self.feedback[arm].append(np.array(self.world.arm_q_rad(arm)))
+            for arm in self.feedback:  # what the executive received over EGM
+                self.feedback[arm].append(np.array(self.loop.snapshot(arm).feedback_q_rad))
 
     def close(self) -> None:
         for c in self.controllers.values():
