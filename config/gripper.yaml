@@ -23,8 +23,8 @@ timing:
 grip:
   width_tolerance_m: 0.001   # [m] open: reached when within this of the target
   object_width_tolerance_m: 0.004  # [m] grip: an object must stop the fingers within this of the expected width
-  hold_force_fraction: 0.5   # [-] object held: measured force >= this x commanded force ...
-  min_object_width_m: 0.002  # [m] ... and the fingers stopped wider than this (not closed on nothing)
+  stall_margin_m: 0.001      # [m] object held: after a close/grip the fingers stand still at least this far outside their target ...
+  min_object_width_m: 0.002  # [m] ... and wider than this (not closed on nothing)
   squeeze_m: 0.004           # [m] grip: the fingers aim this far inside the expected width
   settle_speed_mps: 0.002    # [m/s] fingers slower than this ...
   settle_time_s: 0.02        # [s] ... for this long have settled (motion done)

@@ -67,9 +67,8 @@ __all__ = [
     "format_frame",
 ]
 
-#: A motion that has settled without reaching its target or a contact is done after this [s].
-BLOCKED_AFTER_S = 0.2
-#: Once an object is held, it counts as held down to this fraction of the holding force.
+#: Once an object is held, it counts as held until the fingers come within this fraction of
+#: ``stall_margin_m`` of their target (hysteresis against jitter of the contact).
 HOLD_HYSTERESIS = 0.5
 _MAX_LINE = 256  # a socketcand command is far shorter; longer input is garbage
 _MAX_OUT_BYTES = 1 << 20  # a client this far behind is disconnected
@@ -195,19 +194,22 @@ class SimGripper:
             self._settled_since_s = None
         elif self._settled_since_s is None:
             self._settled_since_s = now_s
-        settled = self._settled_since_s is not None and now_s - self._settled_since_s >= g.settle_time_s
-        hold_n = g.hold_force_fraction * self._force_limit_n
         gripping = self._motion in (Opcode.CLOSE, Opcode.GRIP)
         if not self._done and not self._rejected and not self._fault:
+            # Done: the fingers have been still for settle_time_s since the command (at the
+            # target, or stopped by something); judging which is the client's business.
+            still_since = None if self._settled_since_s is None else max(self._settled_since_s, self._started_s)
             elapsed = now_s - self._started_s
-            reached = abs(opening - self._target_m) <= g.width_tolerance_m
-            contact = gripping and force >= hold_n
-            if settled and (reached or contact or elapsed >= BLOCKED_AFTER_S):
+            if still_since is not None and now_s - still_since >= g.settle_time_s:
                 self._done = True
             elif elapsed > self._timing.motion_timeout_s:
                 self.raise_fault(FaultCode.MOTION_TIMEOUT, now_s, world, detail=int(min(elapsed, 655.35) * 100))
-        if gripping and self._done_motion() and opening >= g.min_object_width_m:
-            self._held = force >= (hold_n * HOLD_HYSTERESIS if self._held else hold_n) and not self._moving
+        if gripping and self._done_motion() and not self._moving and opening >= g.min_object_width_m:
+            # Held: stalled outside the target, as a servo gripper knows it (position, not force).
+            margin = g.stall_margin_m * (HOLD_HYSTERESIS if self._held else 1.0)
+            self._held = opening - self._target_m >= margin
+        elif self._moving and self._held and gripping:
+            self._held = True  # contact jitter while holding; judged again once still
         else:
             self._held = False
         out, self._out = self._out, []

@@ -78,9 +78,10 @@ class CellLoop:
     :meth:`call`, which runs it between two ticks.
     """
 
-    def __init__(self, world, bridge) -> None:
+    def __init__(self, world, bridge, before_step: Callable[[], None] | None = None) -> None:
         self.world = world
         self.bridge = bridge
+        self.before_step = before_step  # run in the loop thread before every world step
         self.sim_time_s = 0.0
         self._calls: list[tuple[Callable[[], object], threading.Event, list]] = []
         self._lock = threading.Lock()
@@ -124,6 +125,8 @@ class CellLoop:
                 for fn, done, box in calls:
                     box.append(fn())
                     done.set()
+                if self.before_step is not None:
+                    self.before_step()
                 self.world.step()
                 self.sim_time_s += DT_S
                 if self.bridge.closed:

@@ -36,8 +36,9 @@ def test_shipped_config_loads():
         (("timing", "heartbeat_timeout_s"), 0.01, "gripper.timing.heartbeat_timeout_s"),  # below the period
         (("timing", "ack_timeout_s"), "fast", "gripper.timing.ack_timeout_s"),
         (("timing", "command_timeout_s"), 1.0, "gripper.timing.command_timeout_s"),  # below motion timeout
-        (("grip", "hold_force_fraction"), 1.5, "gripper.grip.hold_force_fraction"),
+        (("grip", "stall_margin_m"), 0.5, "gripper.grip.stall_margin_m"),
         (("grip", "squeeze_m"), float("nan"), "gripper.grip.squeeze_m"),
+        (("grip", "stall_margin_m"), 0.005, "gripper.grip.stall_margin_m"),  # not below squeeze_m
         (("sim", "max_clients"), 2.5, "gripper.sim.max_clients"),
     ],
 )

@@ -133,8 +133,8 @@ def test_blocked_drive_times_out_with_a_named_fault(rig):
     rig.world.frozen[Arm.LEFT] = True
     rig.send(Opcode.OPEN, 8, 0.04)
     rig.run(0.1)
-    # settled but neither reached nor in contact: done after BLOCKED_AFTER_S
-    rig.run(0.3)
+    # still but neither at the target nor gripping: done once still for settle_time_s
+    rig.run(0.1)
     st = rig.last_status()
     assert st.done and st.width_m == pytest.approx(0.03)
 

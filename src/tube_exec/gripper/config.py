@@ -63,7 +63,7 @@ class GripThresholds:
 
     width_tolerance_m: float
     object_width_tolerance_m: float
-    hold_force_fraction: float
+    stall_margin_m: float
     min_object_width_m: float
     squeeze_m: float
     settle_speed_mps: float
@@ -176,12 +176,17 @@ def gripper_config_from_dict(d: Any, where: str = "gripper") -> GripperConfig:
     grip = GripThresholds(
         width_tolerance_m=require_number(grip_t, "width_tolerance_m", gw, minimum=1e-5, maximum=0.01),
         object_width_tolerance_m=require_number(grip_t, "object_width_tolerance_m", gw, minimum=1e-5, maximum=0.02),
-        hold_force_fraction=require_number(grip_t, "hold_force_fraction", gw, minimum=0.01, maximum=1.0),
+        stall_margin_m=require_number(grip_t, "stall_margin_m", gw, minimum=1e-5, maximum=0.01),
         min_object_width_m=require_number(grip_t, "min_object_width_m", gw, minimum=0.0, maximum=0.05),
         squeeze_m=require_number(grip_t, "squeeze_m", gw, minimum=0.0, maximum=0.02),
         settle_speed_mps=require_number(grip_t, "settle_speed_mps", gw, minimum=1e-5, maximum=1.0),
         settle_time_s=require_number(grip_t, "settle_time_s", gw, minimum=0.0, maximum=1.0),
     )
+    if grip.stall_margin_m >= grip.squeeze_m:
+        raise ConfigError(
+            f"{gw}.stall_margin_m",
+            f"{grip.stall_margin_m} m must be below squeeze_m {grip.squeeze_m} m (an object of the expected width must stall the fingers)",
+        )
     sim_t = _table(d, "sim", where)
     return GripperConfig(
         bus=bus,
