@@ -1,0 +1,167 @@
+"""The combined planner end to end: valid paths, backward updates, the exploration record."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from tube_common.plan import Arm, GripperStep, JointPathStep, move_plan_from_dict
+from tube_planner_daemon.combined import CombinedPlanner
+from tube_planner_daemon.grasps import T_tube_tcp
+from tube_planner_daemon.motion import ArmMotion, interpolate_path, tilt_of
+from tube_planner_daemon.planning_world import PlanningWorld
+from tube_planner_daemon.task import TaskMove
+
+from conftest import rack_at, state_of
+
+ORDER = ["open", "approach", "descend_pick", "grip", "lift", "transit", "descend_place", "release", "retreat"]
+HELD = {"lift", "transit", "descend_place"}
+
+
+def test_default_scene_is_fully_planned(default_planned):
+    planner, result, state = default_planned
+    assert result.status == "solved", result.reason
+    assert len(result.moves) >= state.misplaced()
+    s = state
+    for m in result.moves:
+        s = s.apply(TaskMove(m.tube_type, m.from_hole, m.to_hole))
+    assert s.is_solved()
+    ids = [a["id"] for a in result.exploration["attempts"]]
+    assert ids[0] == "TP1" and "GR1.0" in ids and "MP1.0" in ids
+
+
+def test_steps_come_in_the_executive_order(default_planned):
+    _, result, _ = default_planned
+    for i, m in enumerate(result.moves):
+        names = [s.name for s in m.steps]
+        while names and names[0] == "home":
+            names.pop(0)
+        tail = names[len(ORDER):]
+        assert names[:len(ORDER)] == ORDER
+        assert all(n == "home" for n in tail) and (not tail or i == len(result.moves) - 1)
+        grip = next(s for s in m.steps if s.name == "grip")
+        assert isinstance(grip, GripperStep) and grip.expect_object and grip.command == "grip"
+
+
+def test_every_path_is_within_limits_collision_free_and_upright(default_planned, cell, cfg, kin, tube_types):
+    """Re-check every returned path in a fresh world, at the fine resolution, per step condition."""
+    planner, result, state = default_planned
+    world = PlanningWorld(cell, list(planner.world.racks.values()))
+    motion = ArmMotion(world, kin, cfg, seed=99)
+    q = {arm: np.asarray(cell.home_rad[arm]) for arm in Arm}
+    occ = planner.occupancy(state)
+    try:
+        for m in result.moves:
+            tube = tube_types[m.tube_type]
+            T_tcp_tube = np.linalg.inv(T_tube_tcp(m.grasp))
+            axis = T_tcp_tube[:3, 2].copy()
+            for step in m.steps:
+                if isinstance(step, GripperStep):
+                    if step.name == "grip":
+                        occ.pop(m.from_hole)
+                    if step.name == "release":
+                        occ[m.to_hole] = tube
+                    continue
+                wp = np.asarray(step.waypoints_rad)
+                assert np.allclose(wp[0], q[step.arm], atol=1e-9), f"{step.name} does not start where the arm is"
+                assert np.all(kin[step.arm].within_limits(wp))
+                held = step.name in HELD and step.arm is m.arm
+                world.detach()
+                world.set_tubes(occ)
+                for arm in Arm:
+                    world.set_arm(arm, q[arm])
+                world.set_gripper(m.arm, tube.diameter_m if held else m.grasp.width_m)
+                if held:
+                    world.attach(m.arm, tube, T_tcp_tube)
+                why = motion.check_path(step.arm, wp, axis if held else None)
+                assert why == "", f"{m.from_hole}->{m.to_hole} {step.name}: {why}"
+                if held:
+                    dense = interpolate_path(wp, cfg.motion.check_step_rad)
+                    assert np.max(tilt_of(kin[step.arm], dense, axis)) <= cfg.motion.max_tilt_rad + 1e-9
+                if step.linear:
+                    T = kin[step.arm].fk_batch(wp)
+                    xy = T[:, :2, 3] - T[0, :2, 3]
+                    assert np.max(np.hypot(xy[:, 0], xy[:, 1])) < 1e-3
+                    assert abs(abs(T[-1, 2, 3] - T[0, 2, 3]) - cfg.motion.linear_length_m) < 1e-3
+                q[step.arm] = wp[-1]
+        assert all(np.allclose(q[a], cell.home_rad[a]) for a in Arm), "the plan ends at home"
+    finally:
+        world.close()
+
+
+def test_json_is_the_plan_format_extended(default_planned):
+    _, result, _ = default_planned
+    d = json.loads(json.dumps(result.to_dict()))
+    for key in ("status", "reason", "moves", "n_moves", "lower_bound", "optimal", "expanded", "time_s", "exploration"):
+        assert key in d
+    for mj, m in zip(d["moves"], result.moves):
+        assert {"type", "from", "to", "arm", "grasp", "steps"} <= set(mj)
+        back = move_plan_from_dict(mj)
+        assert back.arm is m.arm and back.from_hole == m.from_hole and len(back.steps) == len(m.steps)
+
+
+@pytest.fixture(scope="module")
+def far_scene(cell, cfg, tube_types):
+    """The first logical move goes to a rack out of the robot's reach; a reachable hole exists too."""
+    racks = [rack_at("far", 0.95), rack_at("main", 0.40)]
+    state = state_of({
+        "far": (".........." * 1 + "\n" + "\n".join(["." * 10] * 4), "1........." + "\n" + "\n".join(["." * 10] * 4)),
+        "main": ("\n".join(["." * 10] * 2 + ["....1....."] + ["." * 10] * 2),
+                 "\n".join(["." * 10] * 4 + [".........1"])),
+    })
+    planner = CombinedPlanner(racks, tube_types, cell, cfg)
+    yield planner, state
+    planner.close()
+
+
+def test_kinematically_impossible_first_move_forces_a_replan(far_scene):
+    planner, state = far_scene
+    result = planner.plan(state)
+    attempts = {a["id"]: a for a in result.exploration["attempts"]}
+    assert attempts["GR1.0"]["outcome"] == "failed"
+    assert "far" in attempts["GR1.0"]["move"]
+    for arm in attempts["GR1.0"]["detail"]["arms"]:
+        assert arm["place"]["feasible"] == 0 and arm["place"]["ik_infeasible"] > 0
+    assert "TP2" in attempts and result.exploration["reexplorations"] >= 1
+    assert result.status == "solved", result.reason
+    assert [str(m.to_hole) for m in result.moves] == ["main[4,9]"]
+    assert result.moves[0].info["exploration"][0].startswith("GR2.")
+
+
+def test_effort_is_bounded_and_the_failure_says_why(far_scene, cfg):
+    planner, state = far_scene
+    tight = dataclasses.replace(cfg, effort=dataclasses.replace(cfg.effort, max_task_plans=1))
+    saved = planner.cfg
+    planner.cfg = tight
+    try:
+        result = planner.plan(state)
+    finally:
+        planner.cfg = saved
+    assert result.status == "failed"
+    assert "gave up after 1 task plans" in result.reason and "far[0,0]" in result.reason
+
+
+def test_incremental_mode_returns_the_first_move_first(default_planned):
+    planner, full, state = default_planned
+    seen = []
+    result = planner.plan(state, max_moves=1, go_home=False, on_move=seen.append)
+    assert result.status == "solved" and "incremental" in result.reason
+    assert len(result.moves) == 1 and seen == list(result.moves)
+    assert len(result.remaining) >= 1
+    first = result.moves[0]
+    assert (first.from_hole, first.to_hole) == (full.moves[0].from_hole, full.moves[0].to_hole)
+    assert result.final_state == state.apply(TaskMove(first.tube_type, first.from_hole, first.to_hole))
+
+
+def test_single_arm_policy_uses_only_that_arm(default_planned):
+    planner, _, _ = default_planned
+    state = state_of({"main": ("\n".join(["." * 10] * 4 + ["1........."]), "\n".join(["." * 10] * 4 + ["..1......."]))})
+    for policy, arm in (("left", Arm.LEFT), ("right", Arm.RIGHT)):
+        result = planner.plan(state, arm_policy=policy)
+        assert result.status == "solved", result.reason
+        assert all(m.arm is arm for m in result.moves)
+        assert all(s.arm is arm for m in result.moves for s in m.steps if isinstance(s, JointPathStep) and s.name != "home")
