@@ -213,16 +213,34 @@ class ArrangeJob:
         self._t = {"plan": 0.0, "exec": 0.0, "recog": 0.0}
 
     # -- helpers -------------------------------------------------------------------------------
-    def _recognise(self, job_id: str, n_replans: int) -> Observation:
-        self._progress("recognise", -1, 0, n_replans, "looking at the racks")
-        obs = Observation(ok=False, message="not scanned")
-        for _ in range(self._settings.max_rescans + 1):
-            t0 = time.monotonic()
-            obs = self._perception.recognise()
-            self._t["recog"] += time.monotonic() - t0
-            if obs.ok and not obs.unknown_holes:
-                return obs
+    def _scan(self) -> Observation:
+        t0 = time.monotonic()
+        obs = self._perception.recognise()
+        self._t["recog"] += time.monotonic() - t0
         return obs
+
+    def _recognise(self, n_replans: int, baseline: int | None) -> Observation:
+        """Look at the racks, robust to a single bad scan.
+
+        Without a baseline (the job's first look) two scans must agree. With one, a scan whose
+        tube count differs from it, or that has unknown holes, is repeated up to ``max_rescans``
+        times; a scan that agrees wins, otherwise the last scan is returned and the caller stops.
+        """
+        self._progress("recognise", -1, 0, n_replans, "looking at the racks")
+        scans: list[Observation] = []
+        for _ in range(self._settings.max_rescans + 2):
+            obs = self._scan()
+            scans.append(obs)
+            if not obs.ok or obs.unknown_holes:
+                continue
+            if baseline is not None:
+                if _count_tubes(obs.racks) + obs.loose_tubes == baseline:
+                    return obs
+                continue
+            for prev in scans[:-1]:
+                if prev.ok and dict(prev.racks) == dict(obs.racks) and prev.loose_tubes == obs.loose_tubes:
+                    return obs
+        return scans[-1]
 
     def _report(self, job_id, t0, success, message, n_moves, n_replans, faults, obs) -> ArrangeReport:
         report = ArrangeReport(
@@ -269,7 +287,7 @@ class ArrangeJob:
                                 f"arm_policy {request.arm_policy!r} is not both, left or right; nothing moved",
                                 0, 0, faults, None)
 
-        obs = self._recognise(job_id, n_replans)
+        obs = self._recognise(n_replans, None)
         if not obs.ok:
             return self._report(job_id, t0, False, f"recognition failed: {obs.message}; nothing moved",
                                 0, 0, faults, obs)
@@ -291,7 +309,7 @@ class ArrangeJob:
                 return self._report(
                     job_id, t0, False,
                     f"cannot tell what stands in {len(obs.unknown_holes)} hole(s) ({holes}) after "
-                    f"{self._settings.max_rescans + 1} scans; stopped safely",
+                    f"{self._settings.max_rescans + 2} scans; stopped safely",
                     n_moves, n_replans, faults, obs)
             seen = _count_tubes(obs.racks) + obs.loose_tubes
             if obs.loose_tubes:
@@ -302,7 +320,8 @@ class ArrangeJob:
             if seen != n_tubes_start:
                 return self._report(
                     job_id, t0, False,
-                    f"{n_tubes_start} tubes at the start but {seen} seen now: check the cell; stopped safely",
+                    f"{n_tubes_start} tubes at the start but {seen} seen now, in "
+                    f"{self._settings.max_rescans + 1} scans: check the cell; stopped safely",
                     n_moves, n_replans, faults, obs)
             if goal_met(obs.racks, goals):
                 msg = "arranged" if n_moves else "already arranged; nothing to do"
@@ -347,7 +366,7 @@ class ArrangeJob:
                                               move.to_hole, move.arm.value, start, end, "placed"))
                     if self._settings.verify_every_move:
                         self._progress("verify", k, len(reply.moves), n_replans, "checking the move")
-                        check = self._recognise(job_id, n_replans)
+                        check = self._recognise(n_replans, n_tubes_start)
                         if not (check.ok and dict(check.racks) == expected):
                             faults.append("verify_mismatch")
                             obs = check
@@ -376,11 +395,11 @@ class ArrangeJob:
                 break
             if cancel.is_set():
                 return self._report(job_id, t0, False, "cancelled by the operator; robot stopped safely",
-                                    n_moves, n_replans, faults, self._recognise(job_id, n_replans))
+                                    n_moves, n_replans, faults, self._recognise(n_replans, n_tubes_start))
             if interrupted:
                 n_replans += 1
             self._progress("verify", -1, len(reply.moves), n_replans, "looking again")
-            obs = self._recognise(job_id, n_replans)
+            obs = self._recognise(n_replans, n_tubes_start)
             if not interrupted and obs.ok and not goal_met(obs.racks, goals):
                 # All moves ran but the racks do not match: a wrong detection or an unseen slip.
                 faults.append("verify_mismatch")

@@ -1,0 +1,228 @@
+"""The arrange state machine, driven end to end by the real task planner on an in-memory cell.
+
+The cell here is a test double of the robot only (what a move does to the racks, and scripted
+faults); the state machine, the goal resolution, the task planner and the tube log are real.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from tube_common.plan import Arm, GraspSpec, HoleRef, MovePlan
+from tube_common.problem import RackProblem
+from tube_exec.arrange import (
+    ArrangeJob,
+    ArrangeRequest,
+    ArrangeSettings,
+    Observation,
+    PlanReply,
+    StepOutcome,
+    apply_move,
+    goal_met,
+)
+from tube_exec.tube_log import TubeLog, read_log
+from tube_planner_daemon.task import TaskState, WeightMap, plan_task
+
+GRASP = GraspSpec(0, 0.0, 0.08, 0.0, 0.02)
+
+
+class Cell:
+    """Racks in memory; a move changes them as the robot would, unless a fault is scripted."""
+
+    def __init__(self, racks: dict[str, tuple[str, ...]], faults: dict[int, str] | None = None):
+        self.racks = dict(racks)
+        self.faults = dict(faults or {})
+        self.attempts = 0
+        self.loose = 0
+        self.phantom: tuple[str, int, int, str] | None = None
+        self.recovered = 0
+
+    # Perception
+    def recognise(self) -> Observation:
+        racks = dict(self.racks)
+        if self.phantom is not None:
+            name, r, c, t = self.phantom
+            row = racks[name][r]
+            racks[name] = racks[name][:r] + (row[:c] + t + row[c + 1:],) + racks[name][r + 1:]
+            self.phantom = None
+        yaml_text = "racks:\n" + "".join(
+            f"- name: {n}\n  state: |\n" + "".join(f"    {row}\n" for row in rows) for n, rows in racks.items()
+        )
+        return Observation(True, "", racks, yaml_text, self.loose)
+
+    # Executor
+    def execute(self, move: MovePlan, cancel: threading.Event) -> StepOutcome:
+        k = self.attempts
+        self.attempts += 1
+        fault = self.faults.get(k)
+        src = self.racks[move.from_hole.rack][move.from_hole.row][move.from_hole.col]
+        if src != move.tube_type:  # a phantom or a wrong detection: the fingers close on nothing
+            return StepOutcome(False, "object_lost", "no tube between the fingers", "grip")
+        if fault == "overload_place":  # the tube is released above its target and falls in
+            self.racks = apply_move(self.racks, move)
+            return StepOutcome(False, "motor_supervision", "joint 3 overload", "descend_place")
+        if fault == "slip_lift":  # slips while pulled out: it falls back into its own hole
+            return StepOutcome(False, "object_lost", "fingers closed fully", "lift")
+        if fault == "drop_table":
+            self.racks = apply_move(self.racks, move)
+            row = self.racks[move.to_hole.rack][move.to_hole.row]
+            c = move.to_hole.col
+            self.racks[move.to_hole.rack] = tuple(
+                (row[:c] + "." + row[c + 1:]) if i == move.to_hole.row else r
+                for i, r in enumerate(self.racks[move.to_hole.rack]))
+            self.loose += 1
+            return StepOutcome(False, "object_lost", "fell during transit", "transit")
+        self.racks = apply_move(self.racks, move)
+        return StepOutcome(True)
+
+    def recover(self):
+        self.recovered += 1
+        return True, "session restarted, arm home"
+
+
+class TaskOnlyPlanner:
+    """The real task planner; every task move becomes a MovePlan for the right arm."""
+
+    def __init__(self):
+        self.weights = WeightMap()
+        self.reports: list[tuple[str, str]] = []
+
+    def plan(self, obs, goals, arm_policy) -> PlanReply:
+        racks = tuple(RackProblem(name=n, rack_type=None, state=rows, goal=goals[n], raw={})
+                      for n, rows in obs.racks.items())
+        res = plan_task(TaskState.from_problem(racks), weight_map=self.weights, timeout_s=5.0)
+        moves = tuple(MovePlan(m.tube_type, m.src, m.dst, Arm.RIGHT, GRASP, ()) for m in res.moves)
+        return PlanReply(res.status.value if hasattr(res.status, "value") else str(res.status), res.reason, moves)
+
+    def report_failure(self, obs, move, failure, cause):
+        self.reports.append((failure, cause))
+
+
+START = ("1.2.", "2..1", "....")
+GOAL = "11..;..22;...."
+
+
+def job(cell, planner, tmp_path, **settings):
+    return ArrangeJob(cell, planner, cell, TubeLog(tmp_path / "log.jsonl"),
+                      ArrangeSettings(**settings), named_goals={"halves": GOAL})
+
+
+def test_arranges_and_logs_every_tube(tmp_path):
+    cell = Cell({"main": START})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest("halves"))
+    assert report.success, report.message
+    assert goal_met(cell.racks, {"main": ("11..", "..22", "....")})
+    log = read_log(tmp_path / "log.jsonl")
+    moves = [r for r in log if r["record"] == "move"]
+    assert len(moves) == report.n_moves > 0 and all(m["outcome"] == "placed" for m in moves)
+    assert log[-1]["record"] == "job" and log[-1]["success"] is True
+    assert report.n_replans == 0 and report.faults == ()
+
+
+@pytest.mark.parametrize(
+    "fault, expected_fault, failure",
+    [
+        ("overload_place", "motor_supervision", "place"),  # the seed's overload at place-down
+        ("slip_lift", "object_lost", "pair"),               # the tube slips while pulled out
+    ],
+)
+def test_recovers_from_a_fault_by_looking_again_and_replanning(tmp_path, fault, expected_fault, failure):
+    cell = Cell({"main": START}, faults={0: fault})
+    planner = TaskOnlyPlanner()
+    report = job(cell, planner, tmp_path).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    assert report.n_replans == 1 and report.faults == (expected_fault,)
+    assert planner.reports[0][0] == failure and cell.recovered == 1
+    log = [r for r in read_log(tmp_path / "log.jsonl") if r["record"] == "move"]
+    assert log[0]["fault"] == expected_fault and log[0]["outcome"] != "placed"
+
+
+def test_a_single_wrong_detection_is_outvoted(tmp_path):
+    cell = Cell({"main": START})
+    cell.phantom = ("main", 2, 0, "2")  # the first scan sees a type-2 tube where there is none
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    assert goal_met(cell.racks, {"main": ("11..", "..22", "....")})
+
+
+def test_a_tube_that_vanishes_stops_the_job(tmp_path):
+    class Vanishing(Cell):
+        def execute(self, move, cancel):
+            out = super().execute(move, cancel)
+            if self.attempts == 1:  # the tube just placed leaves the workspace entirely
+                r = self.racks[move.to_hole.rack]
+                row = r[move.to_hole.row]
+                c = move.to_hole.col
+                self.racks[move.to_hole.rack] = tuple(
+                    (row[:c] + "." + row[c + 1:]) if i == move.to_hole.row else x for i, x in enumerate(r))
+            return out
+
+    cell = Vanishing({"main": START})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL))
+    assert not report.success
+    assert report.message == "4 tubes at the start but 3 seen now, in 3 scans: check the cell; stopped safely"
+
+
+def test_tube_on_the_table_is_reported_never_ignored(tmp_path):
+    cell = Cell({"main": START}, faults={0: "drop_table"})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL))
+    assert not report.success
+    assert report.message.startswith("1 tube(s) lie outside the racks' holes")
+
+
+def test_bad_goal_moves_nothing(tmp_path):
+    cell = Cell({"main": START})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest("11..;..22"))
+    assert not report.success and cell.attempts == 0
+    assert report.message == "bad goal: goal for rack 'main' has 2 rows, the rack has 3; nothing moved"
+
+
+def test_impossible_goal_moves_nothing(tmp_path):
+    cell = Cell({"main": START})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest("1...;....;...."))
+    assert not report.success and cell.attempts == 0
+    assert report.message.startswith("planning invalid: ") and report.message.endswith("; nothing moved")
+
+
+def test_dry_run_plans_and_moves_nothing(tmp_path):
+    cell = Cell({"main": START})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL, dry_run=True))
+    assert report.success and report.n_moves > 0 and cell.attempts == 0
+    assert cell.racks == {"main": START}
+
+
+def test_gives_up_safely_after_the_replan_budget(tmp_path):
+    cell = Cell({"main": START}, faults={k: "slip_lift" for k in range(50)})
+    report = job(cell, TaskOnlyPlanner(), tmp_path, max_replans=2).run(ArrangeRequest(GOAL))
+    assert not report.success and report.message.startswith("gave up after 2 re-plans")
+    assert cell.racks == {"main": START}  # nothing was lost on the way
+
+
+def test_unknown_holes_stop_the_job(tmp_path):
+    class Blurry(Cell):
+        def recognise(self):
+            obs = super().recognise()
+            racks = dict(obs.racks)
+            racks["main"] = ("1?2.",) + racks["main"][1:]
+            return Observation(True, "", racks, obs.state_yaml)
+
+    cell = Blurry({"main": START})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL))
+    assert not report.success and cell.attempts == 0
+    assert report.message.startswith("cannot tell what stands in 1 hole(s) (main[0,1]) after 4 scans")
+
+
+def test_cancel_before_a_move_stops(tmp_path):
+    cell = Cell({"main": START})
+    cancel = threading.Event()
+    cancel.set()
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL), cancel)
+    assert not report.success and "cancelled" in report.message and cell.attempts == 0
+
+
+def test_already_arranged(tmp_path):
+    cell = Cell({"main": ("11..", "..22", "....")})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL))
+    assert report.success and report.n_moves == 0 and "already arranged" in report.message
