@@ -1,0 +1,41 @@
+# Separation: tubes of two types mixed in rack `source` (on the robot's left); every type-2 tube
+# must move into the empty rack `target` (on the robot's right); type-1 tubes stay in `source`.
+# Frames and units as in default.yaml.
+racks:
+  - name: source
+    rack_type: rack_5x10
+    pose:
+      xyz: [0.40, 0.115, 0.0]
+      rpy: [0.0, 0.0, -1.5707963]
+    state: |
+      1 2 . 1 . . 2 . 1 .
+      . . 2 . . 1 . . . 2
+      2 . . . 1 . . 2 . .
+      . 1 . 2 . . . . 1 .
+      . . . . . 2 . 1 . .
+    goal: |
+      1 1 1 1 1 1 1 1 1 1
+      1 1 1 1 1 1 1 1 1 1
+      1 1 1 1 1 1 1 1 1 1
+      1 1 1 1 1 1 1 1 1 1
+      1 1 1 1 1 1 1 1 1 1
+  - name: target
+    rack_type: rack_5x10
+    pose:
+      xyz: [0.40, -0.115, 0.0]
+      rpy: [0.0, 0.0, -1.5707963]
+    state: |
+      . . . . . . . . . .
+      . . . . . . . . . .
+      . . . . . . . . . .
+      . . . . . . . . . .
+      . . . . . . . . . .
+    goal: |
+      2 2 2 2 2 2 2 2 2 2
+      2 2 2 2 2 2 2 2 2 2
+      2 2 2 2 2 2 2 2 2 2
+      2 2 2 2 2 2 2 2 2 2
+      2 2 2 2 2 2 2 2 2 2
+tube_types:
+  "1": blue_cap_16x100
+  "2": red_cap_13x75

@@ -1,0 +1,46 @@
+# The simulated cell (yumi_sim). Read once by yumi_sim.world.load_sim_config().
+physics:
+  time_step_s: 0.004          # [s] one control tick (the EGM cadence, 250 Hz)
+  substeps: 2                 # physics sub-steps per tick (500 Hz inside each 4 ms tick: tubes stay calm)
+  gravity_m_s2: 9.81          # [m/s^2]
+  solver_iterations: 20       # constraint solver iterations per sub-step
+
+arm:
+  position_gain: 0.3          # pybullet POSITION_CONTROL gains (dimensionless, per sub-step)
+  velocity_gain: 1.0
+  # The joints' maximum motor torque is the URDF's effort limit (estimates, see urdf/).
+
+fingers:
+  max_speed_m_s: 0.025        # [m/s] per finger (the servo gripper closes at about 25 mm/s)
+  default_force_n: 20.0       # [N] used until the first command
+  initial_opening_m: 0.04     # [m] both fingers together
+  friction: 1.2               # lateral friction coefficient of the finger pads
+
+# Grasp model: pybullet friction grasps of 8-12 g tubes are not reliable, so a held tube is a
+# fixed constraint to the gripper, created only when BOTH fingers press on the same tube with at
+# least min_finger_force_n each. While held, the fingers stand at the width where they met the
+# tube and report the commanded force (a force-limited servo blocked by the tube); they do not
+# touch it physically. The tube is released when the fingers are commanded open beyond that
+# width (or by release_grasp, the slip fault); the fingers touch it again once they are clear.
+grasp:
+  min_finger_force_n: 0.3     # [N] per finger, measured contact force (the solver under-reports a squeeze)
+  constraint_max_force_n: 60.0  # [N] how hard the constraint holds the tube
+  release_margin_m: 0.001     # [m] opening beyond the tube's diameter that lets it go
+
+contact:
+  tube_friction: 0.6
+  tube_rolling_friction: 0.0   # rolling/spinning friction adds 3 constraints per contact: off
+  rack_friction: 0.6
+  table_friction: 0.6
+  restitution: 0.0
+
+# Ground truth: a tube is in hole (r, c) when the point 10 mm above its bottom lies inside the
+# hole's cell, between the hole floor and the rack top, and its axis tilts less than this.
+ground_truth:
+  max_tilt_in_hole_rad: 0.35  # [rad]
+  probe_above_bottom_m: 0.010 # [m]
+
+node:
+  joint_states_rate_hz: 250.0 # [Hz] /joint_states (must be >= 200)
+  rtf_log_period_s: 10.0      # [s] how often the node logs the real-time factor
+  max_catch_up_s: 0.1         # [s] a real-time loop further behind than this resynchronises
