@@ -9,6 +9,7 @@ Usage:
     .venv/bin/python -m tube_exec.gripper.roundtrip                # a running cell (config/gripper.yaml)
     .venv/bin/python -m tube_exec.gripper.roundtrip --port 29536 --n 500
     .venv/bin/python -m tube_exec.gripper.roundtrip --with-sim     # start the simulated grippers here
+    .venv/bin/python -m tube_exec.gripper.roundtrip --with-sim --busy   # ... with another core kept busy
 
 ``--with-sim`` runs ``yumi_sim.can_gripper.CanGripperBridge`` on ``yumi_sim.world.SimWorld``
 in this process (a 4 ms real-time loop in a thread) and also measures how long the heartbeat
@@ -20,7 +21,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import statistics
+import random
+import subprocess
 import sys
 import threading
 import time
@@ -58,10 +60,13 @@ def latency_stats(samples_s: Sequence[float], failures: int = 0) -> LatencyStats
     return LatencyStats(len(xs), pct(0.5), pct(0.99), xs[-1] * 1e3, failures)
 
 
-def measure_round_trips(gripper: CanGripper, n: int) -> tuple[LatencyStats, LatencyStats]:
-    """Send ``n`` STOP commands; return (ack, done) latency statistics."""
+def measure_round_trips(gripper: CanGripper, n: int, seed: int = 0) -> tuple[LatencyStats, LatencyStats]:
+    """Send ``n`` STOP commands at random phases (a 0..8 ms pause before each, seeded, so that
+    they are not locked to the simulator's 4 ms tick); return (ack, done) latency statistics."""
+    rng = random.Random(seed)
     acks, dones, failures = [], [], 0
     for _ in range(n):
+        time.sleep(rng.uniform(0.0, 0.008))
         r = gripper.stop()
         if r.ok:
             acks.append(r.ack_s)
@@ -76,9 +81,10 @@ class _SimCell:
 
     def __init__(self, config: GripperConfig) -> None:
         from yumi_sim.can_gripper import CanGripperBridge  # the simulator only for --with-sim
+        from yumi_sim.scene import default_scene_path, load_scene
         from yumi_sim.world import SimWorld
 
-        self.world = SimWorld.from_config() if hasattr(SimWorld, "from_config") else SimWorld()
+        self.world = SimWorld(load_scene(default_scene_path()))
         self.bridge = CanGripperBridge(self.world, config, port=0)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -125,12 +131,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--host", help="socketcand host (default from config/gripper.yaml)")
     ap.add_argument("--port", type=int, help="socketcand port (default from config/gripper.yaml)")
     ap.add_argument("--with-sim", action="store_true", help="start the simulated grippers in this process")
+    ap.add_argument("--busy", action="store_true", help="keep one other core busy (a spinning child process)")
     args = ap.parse_args(argv)
     if args.n < 1:
         print("roundtrip: --n must be at least 1", file=sys.stderr)
         return 2
     cell = None
+    burner = None
     try:
+        if args.busy:
+            burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
         config = load_gripper_config()
         bus = config.bus
         if args.with_sim:
@@ -154,7 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 rows.append((f"{arm.value}, alone", *measure_round_trips(g, args.n)))
             both: dict[Arm, tuple[LatencyStats, LatencyStats]] = {}
             threads = [
-                threading.Thread(target=lambda a=a: both.__setitem__(a, measure_round_trips(grippers[a], args.n)))
+                threading.Thread(target=lambda a=a: both.__setitem__(a, measure_round_trips(grippers[a], args.n, 1)))
                 for a in Arm
             ]
             for t in threads:
@@ -163,8 +173,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 t.join()
             for arm in Arm:
                 rows.append((f"{arm.value}, both arms at once", *both[arm]))
+            load = ", one other core busy" if args.busy else ""
             print(f"Gripper command round trip over {bus.interface} {bus.host}:{bus.port} "
-                  f"(STOP commands, n = {args.n} per row)\n")
+                  f"(STOP commands at random phases, n = {args.n} per row{load})\n")
             print("| scenario | ack p50 [ms] | ack p99 [ms] | ack max [ms] | done p50 [ms] | done p99 [ms] | failures |")
             print("|---|---|---|---|---|---|---|")
             for name, ack, done in rows:
@@ -197,6 +208,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if cell is not None:
             cell.close()
+        if burner is not None:
+            burner.kill()
+            burner.wait()
     return 0
 
 
