@@ -54,7 +54,7 @@ class WorldLike(Protocol):
 
     def arm_torque_nm(self, arm: Arm) -> np.ndarray: ...
 
-    def set_arm_target_rad(self, arm: Arm, q_rad) -> None: ...
+    def set_arm_target_rad(self, arm: Arm, q_rad, dq_rad_s=None) -> None: ...
 
 
 class SessionEnd:
@@ -297,7 +297,8 @@ class EgmControllerEmulator:
         if self.session_active:
             if fresh:
                 self._last_ref_time_s = sim_time_s
-                self.world.set_arm_target_rad(self.arm, self._ref.copy())
+                ff = self._sensor.dq_rad_s.copy() if self._sensor.has_speed and np.all(np.isfinite(self._sensor.dq_rad_s)) else None
+                self.world.set_arm_target_rad(self.arm, self._ref.copy(), ff)
             elif self.cycles > 0:
                 self.stale_cycles += 1
             cause = self._supervise(q, dq)
