@@ -1,7 +1,7 @@
 # Rack and tube recognition (tube_vision). Lengths in metres, angles in radians.
 # World frame: on the table top under the robot's foot, x forward, y left, z up (config/robot.yaml).
 workspace_world_m:            # points outside this box are ignored
-  x: [0.10, 0.75]
+  x: [0.12, 0.75]
   y: [-0.45, 0.45]
   z: [-0.03, 0.30]
 table_z_world_m: estimate     # [m] height of the table top, or `estimate` (mode of the cloud's heights)
@@ -22,7 +22,7 @@ rack:
   min_fitness: 0.70           # [0, 1] share of rack-top points within the last ICP distance, below: poor fit
   max_rmse_m: 0.0008          # [m] ICP inlier RMSE above this: poor fit
   symmetry_margin: 0.02       # fitness difference below which two yaw candidates are a geometric tie
-  reference_yaw_rad: 0.0      # [rad] ties (the rack's 180 deg symmetry) resolve to the rack x axis closest to this
+  reference_yaw_rad: -1.5707963  # [rad] ties (the rack's 180 deg symmetry) resolve to the rack x axis closest to this
   max_racks: 2                # more rack-sized clusters than this: "several racks"
   names: [main, target]       # rack names, given in order of distance from name_origin_world_m
   name_origin_world_m: [0.40, 0.0]

@@ -173,29 +173,36 @@ def _icp(scene_world: np.ndarray, template_rack: np.ndarray, T_world_rack0: np.n
     return invert_transform(T_rack_world), float(result.fitness), float(result.inlier_rmse)
 
 
-def _fit_cluster(rough: tuple[float, np.ndarray, np.ndarray], band_world: np.ndarray, table_z: float, cfg: VisionConfig) -> tuple[RackFit | None, str]:
+def _fit_cluster(
+    roughs: tuple[tuple[float, np.ndarray, np.ndarray], ...], band_world: np.ndarray, table_z: float, cfg: VisionConfig
+) -> tuple[RackFit | None, str]:
     """Fit the best matching rack type to one cluster; (None, why) when none fits.
 
-    The rough frame (``_pca_frame`` of the whole cluster's footprint: rack and what stands in
-    it) gives the start; the fine pose comes from ICP of the rack-top points ``band_world``
-    against the rack-top template.
+    ``roughs`` are rough frames (angle, centre, extents) tried in order: the whole cluster's
+    footprint (rack and what stands in it), then the rack-top points alone (when something
+    else, e.g. an arm, merged into the footprint). The first whose extents match a rack type
+    starts ICP of the rack-top points ``band_world`` against the rack-top template, from each
+    of the four axis-aligned yaws that fit the extents.
     """
-    theta, centre, extent = rough
     tol = cfg.rack.size_tolerance_m
     best: list[tuple[float, float, RackType, np.ndarray, float, float]] = []
-    for rack in cfg.rack.rack_types:
-        template = rack_top_template(rack, cfg.rack.template_spacing_m)
-        for k in range(4):
-            along_x = k % 2 == 0
-            size = (rack.size_x_m, rack.size_y_m) if along_x else (rack.size_y_m, rack.size_x_m)
-            if abs(extent[0] - size[0]) > tol or abs(extent[1] - size[1]) > tol:
-                continue
-            yaw = wrap_angle(theta + k * math.pi / 2.0)
-            T0 = make_transform((centre[0], centre[1], table_z), (0.0, 0.0, yaw))
-            T, fitness, rmse = _icp(band_world, template, T0, cfg)
-            best.append((fitness, -rmse, rack, T, fitness, rmse))
+    for theta, centre, extent in roughs:
+        for rack in cfg.rack.rack_types:
+            template = rack_top_template(rack, cfg.rack.template_spacing_m)
+            for k in range(4):
+                along_x = k % 2 == 0
+                size = (rack.size_x_m, rack.size_y_m) if along_x else (rack.size_y_m, rack.size_x_m)
+                if abs(extent[0] - size[0]) > tol or abs(extent[1] - size[1]) > tol:
+                    continue
+                yaw = wrap_angle(theta + k * math.pi / 2.0)
+                T0 = make_transform((centre[0], centre[1], table_z), (0.0, 0.0, yaw))
+                T, fitness, rmse = _icp(band_world, template, T0, cfg)
+                best.append((fitness, -rmse, rack, T, fitness, rmse))
+        if best:
+            break
     if not best:
-        return None, f"extent {extent[0] * 1000:.0f} x {extent[1] * 1000:.0f} mm matches no rack type"
+        extent = roughs[-1][2]
+        return None, f"rack top of {extent[0] * 1000:.0f} x {extent[1] * 1000:.0f} mm matches no rack type"
     top = max(b[0] for b in best)
     ties = [b for b in best if top - b[0] <= cfg.rack.symmetry_margin and b[2] == max(best, key=lambda b: b[0])[2]]
     ref = cfg.rack.reference_yaw_rad
@@ -224,6 +231,11 @@ def detect_racks(points_world: np.ndarray, cfg: VisionConfig) -> RackDetection:
         return RackDetection(DetectStatus.NO_RACK, NO_RACK.format(detail="nothing stands on the table"), table_z_world_m=table_z)
     # Cluster the footprints (points projected on the table): caps float above the rack top
     # when the transparent tube bodies return no points, yet they belong to the rack below.
+    # Only what could be a rack or a tube standing in one takes part (not an arm above it).
+    ceiling = max(r.base_m for r in cfg.rack.rack_types) + max(t.height_m for t in cfg.tube_types.values()) + 0.015
+    above = above[above[:, 2] < table_z + ceiling]
+    if len(above) < 50:
+        return RackDetection(DetectStatus.NO_RACK, NO_RACK.format(detail="nothing stands on the table"), table_z_world_m=table_z)
     flat = above.copy()
     flat[:, 2] = 0.0
     down = np.asarray(_o3d_cloud(flat).voxel_down_sample(cfg.voxel_m).points)
@@ -236,35 +248,36 @@ def detect_racks(points_world: np.ndarray, cfg: VisionConfig) -> RackDetection:
     point_labels[found] = labels[nearest[found]]
     smallest = min(min(r.size_x_m, r.size_y_m) for r in cfg.rack.rack_types)
     largest = max(max(r.size_x_m, r.size_y_m) for r in cfg.rack.rack_types)
+    rack_h = sorted({r.height_m for r in cfg.rack.rack_types})
     fits: list[RackFit] = []
     problems: list[str] = []
     for label in range(n_clusters):
-        member = point_labels == label
-        cluster = above[member]
-        if len(cluster) < 50:
-            continue
         footprint = down[labels == label, :2]  # the cluster's 2D voxels: cheap rough frame
+        if len(footprint) < 50:
+            continue
         rough = _pca_frame(footprint)
-        extent = rough[2]
-        if min(extent) < cfg.min_rack_fraction * smallest:
+        if min(rough[2]) < cfg.min_rack_fraction * smallest:
             continue  # a loose tube, a gripper, a hand: not a rack
-        if max(extent) > largest + 2.0 * cfg.rack.size_tolerance_m:
-            return RackDetection(
-                DetectStatus.SEVERAL_RACKS,
-                SEVERAL_RACKS.format(detail=f"one cluster of {extent[0] * 1000:.0f} x {extent[1] * 1000:.0f} mm is larger than any rack type (racks touching or overlapping?)"),
-                table_z_world_m=table_z,
-            )
+        cluster = above[point_labels == label]
         heights = cluster[:, 2] - table_z
-        rack_h = {r.height_m for r in cfg.rack.rack_types}
         band_mask = np.zeros(len(cluster), dtype=bool)
         for h in rack_h:
             band_mask |= np.abs(heights - h) <= cfg.rack.band_m
         band = cluster[band_mask]
         if len(band) < 100:
-            problems.append(f"a cluster at ({cluster[:, 0].mean():.3f}, {cluster[:, 1].mean():.3f}) m shows no rack top")
-            continue
-        fit, why = _fit_cluster(rough, band, table_z, cfg)
+            continue  # nothing at a rack-top height: not a rack
+        band_rough = _pca_frame(band[:: max(1, len(band) // 4000), :2])
+        if min(band_rough[2]) < cfg.min_rack_fraction * smallest:
+            continue  # a few rack-top-high points, too small for a rack
+        fit, why = _fit_cluster((rough, band_rough), band, table_z, cfg)
         if fit is None:
+            ext = band_rough[2]
+            if max(ext) > largest + 2.0 * cfg.rack.size_tolerance_m:
+                return RackDetection(
+                    DetectStatus.SEVERAL_RACKS,
+                    SEVERAL_RACKS.format(detail=f"one rack top of {ext[0] * 1000:.0f} x {ext[1] * 1000:.0f} mm is larger than any rack type (racks touching or overlapping?)"),
+                    table_z_world_m=table_z,
+                )
             problems.append(f"cluster at ({band[:, 0].mean():.3f}, {band[:, 1].mean():.3f}) m: {why}")
             continue
         if fit.fitness < cfg.rack.min_fitness or fit.rmse_m > cfg.rack.max_rmse_m:

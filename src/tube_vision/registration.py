@@ -26,7 +26,7 @@ from tube_common.errors import TubeError
 from tube_vision.classifier import EMPTY_CLASS
 from tube_vision.config import VisionConfig
 from tube_vision.features import hole_grids
-from tube_vision.geometry import make_transform, pose_error, transform_points
+from tube_vision.geometry import make_transform, matrix_to_rpy, pose_error, transform_points
 from tube_vision.rack_detect import detect_racks
 from tube_vision.sensor import SensorConfig
 from tube_vision.synthetic import RackPlacement, SyntheticCell
@@ -36,6 +36,8 @@ __all__ = [
     "sample_scene",
     "random_pattern",
     "synthetic_cell_factory",
+    "sim_cell_factory",
+    "CELL_FACTORIES",
     "Dataset",
     "register",
     "save_dataset",
@@ -105,6 +107,39 @@ def synthetic_cell_factory(placements: Sequence[RackPlacement], tube_types: Mapp
     return SyntheticCell(placements, tube_types)
 
 
+def sim_cell_factory(placements: Sequence[RackPlacement], tube_types: Mapping[str, TubeType]) -> Any:
+    """Cell factory of the full simulator (``yumi_sim.world.SimWorld``: robot, table, racks, tubes).
+
+    The scene is built with every rack at a reachable nominal pose (scene validation checks
+    reach), then each rack is moved to its sampled pose with ``set_rack_pose_world``: vision
+    must see racks anywhere under the sensor, reachable or not.
+    """
+    from yumi_sim.scene import parse_scene  # the simulator is optional for the vision core
+    from yumi_sim.world import SimWorld
+
+    lines = ["racks:"]
+    for i, p in enumerate(placements):
+        y0 = 0.0 if len(placements) == 1 else (-0.115 if i % 2 else 0.115)
+        lines += [
+            f"  - name: {p.name}",
+            f"    rack_type: {p.rack_type.name}",
+            f"    pose: {{xyz: [0.40, {y0}, 0.0], rpy: [0.0, 0.0, -1.5707963]}}",
+            "    state: |",
+            *[f"      {row}" for row in p.rows],
+        ]
+    used = sorted({ch for p in placements for row in p.rows for ch in row if ch != "."} or set(tube_types))
+    lines.append("tube_types:")
+    lines += [f'  "{ch}": {tube_types[ch].name}' for ch in used]
+    world = SimWorld(parse_scene("\n".join(lines) + "\n", "<registration scene>"))
+    for p in placements:
+        T = np.asarray(p.T_world_rack)
+        world.set_rack_pose_world(p.name, T[:3, 3].tolist(), list(matrix_to_rpy(T)))
+    return world
+
+
+CELL_FACTORIES: Mapping[str, CellFactory] = {"sim": sim_cell_factory, "synthetic": synthetic_cell_factory}
+
+
 @dataclass(frozen=True)
 class Dataset:
     """A labelled registration dataset.
@@ -165,7 +200,7 @@ def register(
     seed: int,
     cfg: VisionConfig,
     sensor: SensorConfig,
-    cell_factory: CellFactory = synthetic_cell_factory,
+    cell_factory: CellFactory = sim_cell_factory,
     *,
     patterns: Sequence[tuple[str, ...]] = (),
     progress: Callable[[int, int], None] | None = None,

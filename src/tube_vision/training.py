@@ -110,7 +110,7 @@ def train(
             loss = loss_fn(net(xb), y_tr[idx])
             loss.backward()
             opt.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
             seen += len(idx)
         sched.step()
         loss_value = total / max(1, seen)

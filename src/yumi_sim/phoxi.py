@@ -47,7 +47,10 @@ class Scan:
 def projection_matrix(cfg: SensorConfig) -> np.ndarray:
     """OpenGL projection (4, 4) equivalent to the pinhole intrinsics (row 0 of the image on top)."""
     w, h, n, f = cfg.width_px, cfg.height_px, cfg.range_min_m * 0.9, cfg.range_max_m * 1.1
-    cx, cy = cfg.cx_px + 0.5, cfg.cy_px + 0.5  # OpenCV pixel centres -> OpenGL window coordinates
+    # The TINY renderer samples pixel (u, row) at integer window coordinates x = u and
+    # y = H - 1 - row (it flips rows on output). With the pinhole u = fx X/Z + cx, v = fy Y/Z + cy
+    # at the same integer pixel indices, the window principal point is (cx, cy + 1).
+    cx, cy = cfg.cx_px, cfg.cy_px + 1.0
     return np.array(
         [
             [2.0 * cfg.fx_px / w, 0.0, 1.0 - 2.0 * cx / w, 0.0],
