@@ -140,3 +140,12 @@ class CellLoop:
                     next_s = time.monotonic()  # fell far behind (busy machine): do not race
         except BaseException as exc:  # surfaced by __exit__
             self.error = exc
+
+
+def relaxed_config(base, port: int):
+    """``base`` pointed at ``port``, with the watchdog and acknowledgement timeouts at 1 s, so
+    that a starved test machine (2 cores shared by many test runs) does not trip them by accident."""
+    import dataclasses
+
+    timing = dataclasses.replace(base.timing, heartbeat_timeout_s=1.0, ack_timeout_s=1.0)
+    return dataclasses.replace(base, bus=dataclasses.replace(base.bus, port=port), timing=timing)

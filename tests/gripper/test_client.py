@@ -28,7 +28,7 @@ from tube_exec.gripper import (
 from tube_exec.gripper.codec import FaultCode
 from yumi_sim.can_gripper import CanGripperBridge
 
-from .fingers import CellLoop, KinematicFingers
+from .fingers import CellLoop, KinematicFingers, relaxed_config
 
 WAIT_S = 5.0  # liveness bound for events, not a performance threshold
 
@@ -38,7 +38,7 @@ class Cell:
         base = load_gripper_config()
         self.world = KinematicFingers()
         self.bridge = CanGripperBridge(self.world, base, port=0)
-        self.config = dataclasses.replace(base, bus=dataclasses.replace(base.bus, port=self.bridge.port))
+        self.config = relaxed_config(base, self.bridge.port)
         self.loop = CellLoop(self.world, self.bridge)
         self.events: dict[Arm, queue.Queue] = {arm: queue.Queue() for arm in Arm}
         self.grippers: dict[Arm, CanGripper] = {}
@@ -220,7 +220,7 @@ def test_simulator_gone_is_a_heartbeat_fault_not_a_hang():
     base = load_gripper_config()
     world = KinematicFingers()
     bridge = CanGripperBridge(world, base, port=0)
-    cfg = dataclasses.replace(base, bus=dataclasses.replace(base.bus, port=bridge.port))
+    cfg = relaxed_config(base, bridge.port)
     events: queue.Queue = queue.Queue()
     with CellLoop(world, bridge):
         g = CanGripper(cfg, Arm.LEFT, on_fault=events.put)
@@ -231,3 +231,9 @@ def test_simulator_gone_is_a_heartbeat_fault_not_a_hang():
             assert g.open(0.03).outcome == GripperOutcome.HEARTBEAT
         finally:
             g.shutdown()
+
+
+def test_wrong_channel_is_one_clear_error(cell):
+    cfg = dataclasses.replace(cell.config, bus=dataclasses.replace(cell.config.bus, channel="can7"))
+    with pytest.raises(ProtocolError, match="refused can7.*unknown bus can7"):
+        CanGripper(cfg, Arm.LEFT)

@@ -7,7 +7,6 @@ The arm stays at home; a tube of the default scene is held in the air between th
 
 from __future__ import annotations
 
-import dataclasses
 import queue
 
 import pybullet as pb
@@ -22,7 +21,7 @@ from yumi_sim.can_gripper import CanGripperBridge
 SimWorld = pytest.importorskip("yumi_sim.world", reason="yumi_sim.world not in the tree yet").SimWorld
 from yumi_sim.scene import default_scene_path, load_scene  # noqa: E402  (lands with the world)
 
-from .fingers import CellLoop
+from .fingers import CellLoop, relaxed_config
 
 WAIT_S = 5.0  # liveness bound for events, not a performance threshold
 
@@ -55,7 +54,7 @@ def sim():
     world = SimWorld(load_scene(default_scene_path()))
     base = load_gripper_config()
     bridge = CanGripperBridge(world, base, port=0)
-    config = dataclasses.replace(base, bus=dataclasses.replace(base.bus, port=bridge.port))
+    config = relaxed_config(base, bridge.port)
     handover = Handover(world)
     events = {arm: queue.Queue() for arm in Arm}
     grippers = {}

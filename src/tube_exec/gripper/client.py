@@ -13,6 +13,7 @@ a call after :meth:`CanGripper.shutdown`) raises from :mod:`tube_common.errors`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import socket
 import threading
@@ -26,8 +27,6 @@ import can
 from tube_common.errors import ProtocolError, StateError
 from tube_common.plan import Arm
 from tube_exec.gripper.codec import (
-    MAX_COMMAND_FORCE_N,
-    MAX_COMMAND_WIDTH_M,
     CommandFrame,
     FaultCode,
     FaultFrame,
@@ -59,6 +58,7 @@ FAULT_DEVICE = "gripper_fault"
 FAULT_OBJECT_LOST = "object_lost"
 
 _POLL_S = 0.02  # receive-thread wake-up period [s]: bounds the watchdog's reaction delay
+_HANDSHAKE_ATTEMPTS = 3
 
 
 class GripperOutcome(str, Enum):
@@ -196,10 +196,17 @@ def open_bus(bus: BusConfig) -> can.BusABC:
             raise ProtocolError(
                 f"gripper bus: cannot reach socketcand at {bus.host}:{bus.port}: {exc.strerror or exc}"
             ) from None
-        try:
-            return can.Bus(interface="socketcand", channel=bus.channel, host=bus.host, port=bus.port, tcp_tune=True)
-        except (can.CanError, OSError) as exc:
-            raise ProtocolError(f"gripper bus: socketcand at {bus.host}:{bus.port} refused {bus.channel}: {exc}") from None
+        last: Exception | None = None
+        for _ in range(_HANDSHAKE_ATTEMPTS):
+            try:
+                return can.Bus(interface="socketcand", channel=bus.channel, host=bus.host, port=bus.port, tcp_tune=True)
+            except (can.CanError, OSError) as exc:
+                # python-can reads each handshake reply with one recv(); on a starved machine a
+                # frame can arrive in the same read as "< ok >": try again on a new connection.
+                last = exc
+                if "unknown bus" in str(exc):
+                    break
+        raise ProtocolError(f"gripper bus: socketcand at {bus.host}:{bus.port} refused {bus.channel}: {last}") from None
     try:
         return can.Bus(interface="socketcan", channel=bus.channel)
     except (can.CanError, OSError) as exc:
@@ -378,7 +385,7 @@ class CanGripper:
                     self._fault = None
             elif self._fault is not None:
                 result = self._fault_result(t0)
-                return GripperResult(**{**result.__dict__, "reason": result.reason + "; call clear_fault() first"})
+                return dataclasses.replace(result, reason=result.reason + "; call clear_fault() first")
             self._holding = False
             self._object_lost = False
             fault_gen = self._fault_gen
