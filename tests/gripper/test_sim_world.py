@@ -16,10 +16,8 @@ from tube_common.plan import Arm
 from tube_exec.gripper import FAULT_DEVICE, FAULT_OBJECT_LOST, CanGripper, GripperOutcome, load_gripper_config
 from tube_exec.gripper.codec import FaultCode
 from yumi_sim.can_gripper import CanGripperBridge
-
-# The pybullet world is being written alongside; until it is in the tree these tests skip.
-SimWorld = pytest.importorskip("yumi_sim.world", reason="yumi_sim.world not in the tree yet").SimWorld
-from yumi_sim.scene import default_scene_path, load_scene  # noqa: E402  (lands with the world)
+from yumi_sim.scene import default_scene_path, load_scene
+from yumi_sim.world import SimWorld
 
 from .fingers import CellLoop, relaxed_config
 
@@ -29,7 +27,7 @@ WAIT_S = 5.0  # liveness bound for events, not a performance threshold
 class Handover:
     """Keeps one tube between ``arm``'s fingers until the world holds it (loop thread only)."""
 
-    def __init__(self, world) -> None:
+    def __init__(self, world: SimWorld) -> None:
         self.world = world
         self.active: tuple[Arm, str] | None = None
 
@@ -73,7 +71,7 @@ def sim():
         world.close()
 
 
-def _first_tube(world) -> tuple[str, float]:
+def _first_tube(world: SimWorld) -> tuple[str, float]:
     tube_id = sorted(world.tubes)[0]
     return tube_id, world.tubes[tube_id].grasp_diameter_m
 
