@@ -44,3 +44,8 @@ node:
   joint_states_rate_hz: 250.0 # [Hz] /joint_states (must be >= 200)
   rtf_log_period_s: 10.0      # [s] how often the node logs the real-time factor
   max_catch_up_s: 0.1         # [s] a real-time loop further behind than this resynchronises
+
+# Components ticked inside the cell before each physics step, in this order: "module:function",
+# called as function(world) and returning an object with tick(sim_time_s) and close()
+# (the EGM controller emulation, the CAN gripper bridge, the PhoXi, ...).
+components: []

@@ -1,0 +1,260 @@
+"""The simulated cell: the world plus the components that emulate hardware, stepped in real time.
+
+A component (EGM controller emulation, CAN gripper bridge, PhoXi, ...) is any object with
+``tick(sim_time_s)`` and ``close()``. Every tick, :meth:`SimCell.tick` lets each component act
+(read the world, apply references) and then advances the physics one time step. The cell
+serialises access to the (not thread-safe) world with :attr:`SimCell.lock`: other threads (ROS
+service callbacks) must hold it while they touch the world.
+
+:func:`run_realtime` steps a cell in real time without drift: absolute deadlines on a
+monotonic clock, catching up late ticks back-to-back, and resynchronising (counting the
+dropped time) only when it falls more than ``max_catch_up_s`` behind. Clock and sleep are
+injectable so the loop is tested with a fake clock.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Protocol, Sequence
+
+import numpy as np
+
+from tube_common.errors import StateError, TubeError
+
+__all__ = ["Component", "SimCell", "JointSnapshot", "RealtimeStats", "RealtimeMonitor", "run_realtime"]
+
+
+class Component(Protocol):
+    """Something that runs inside the cell's tick."""
+
+    def tick(self, sim_time_s: float) -> None:
+        """Act for the tick that starts at ``sim_time_s`` [s] (must not block)."""
+
+    def close(self) -> None:
+        """Release resources; idempotent."""
+
+
+class _World(Protocol):
+    time_step_s: float
+
+    @property
+    def sim_time_s(self) -> float: ...
+
+    def step(self, n: int = 1) -> None: ...
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class JointSnapshot:
+    """Joint state after a tick: sim time [s] and (18,) read-only arrays in ``JOINT_STATE_NAMES`` order."""
+
+    sim_time_s: float
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+class SimCell:
+    """The world and its components.
+
+    Args:
+        world: a ``yumi_sim.world.SimWorld`` (or anything with ``step``, ``sim_time_s``,
+            ``time_step_s``, ``joint_state`` and ``close``).
+        components: run in this order every tick, before the physics step.
+    """
+
+    def __init__(self, world: _World, components: Sequence[Component] = ()) -> None:
+        self.world = world
+        self._components: list[Component] = list(components)
+        self.lock = threading.RLock()
+        self._snapshot_lock = threading.Lock()
+        self._snapshot: JointSnapshot | None = None
+        self._closed = False
+        self._record_snapshot()
+
+    @property
+    def components(self) -> tuple[Component, ...]:
+        """The components, in tick order."""
+        return tuple(self._components)
+
+    def add(self, component: Component) -> None:
+        """Append a component (runs after the existing ones)."""
+        with self.lock:
+            if self._closed:
+                raise StateError("the cell is closed")
+            self._components.append(component)
+
+    def tick(self) -> None:
+        """One control period: every component acts, then the physics advances one time step."""
+        with self.lock:
+            if self._closed:
+                raise StateError("the cell is closed")
+            now = self.world.sim_time_s
+            for component in self._components:
+                component.tick(now)
+            self.world.step()
+            self._record_snapshot()
+
+    def _record_snapshot(self) -> None:
+        q, dq, tau = self.world.joint_state()
+        for a in (q, dq, tau):
+            a.setflags(write=False)
+        snap = JointSnapshot(self.world.sim_time_s, q, dq, tau)
+        with self._snapshot_lock:
+            self._snapshot = snap
+
+    def joint_snapshot(self) -> JointSnapshot:
+        """The joint state after the latest tick (cheap; safe from any thread, never blocks on physics)."""
+        with self._snapshot_lock:
+            assert self._snapshot is not None
+            return self._snapshot
+
+    def close(self) -> None:
+        """Close every component (in reverse order), then the world; idempotent."""
+        with self.lock:
+            if self._closed:
+                return
+            self._closed = True
+            errors = []
+            for component in reversed(self._components):
+                try:
+                    component.close()
+                except Exception as exc:  # close the rest regardless
+                    errors.append(exc)
+            self.world.close()
+        if errors:
+            raise errors[0]
+
+
+@dataclass(frozen=True)
+class RealtimeStats:
+    """What the real-time loop measured.
+
+    Attributes:
+        ticks: ticks run.
+        wall_s: wall-clock time since the loop started [s].
+        sim_s: simulated time advanced by the loop [s].
+        rtf: real-time factor sim_s / wall_s (1.0 = keeping up).
+        late_ticks: ticks that started more than one period after their deadline (overruns).
+        resyncs: times the loop fell more than max_catch_up_s behind and skipped ahead.
+        dropped_s: simulated time given up by those resyncs [s].
+        max_lateness_s: the worst start delay of a tick [s].
+        mean_tick_s: mean compute time of a tick [s].
+    """
+
+    ticks: int
+    wall_s: float
+    sim_s: float
+    rtf: float
+    late_ticks: int
+    resyncs: int
+    dropped_s: float
+    max_lateness_s: float
+    mean_tick_s: float
+
+
+class RealtimeMonitor:
+    """Counters the loop updates; :meth:`stats` gives a consistent snapshot from any thread."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._t0 = 0.0
+        self._now = 0.0
+        self.ticks = 0
+        self.late = 0
+        self.resyncs = 0
+        self.dropped_s = 0.0
+        self.max_lateness_s = 0.0
+        self.busy_s = 0.0
+        self.period_s = 0.0
+
+    def _update(self, now: float, lateness: float, busy: float, *, late: bool) -> None:
+        with self._lock:
+            self._now = now
+            self.ticks += 1
+            self.busy_s += busy
+            self.late += int(late)
+            self.max_lateness_s = max(self.max_lateness_s, lateness)
+
+    def stats(self) -> RealtimeStats:
+        """A snapshot of the counters."""
+        with self._lock:
+            wall = max(self._now - self._t0, 0.0)
+            sim = self.ticks * self.period_s
+            return RealtimeStats(
+                ticks=self.ticks, wall_s=wall, sim_s=sim, rtf=(sim / wall) if wall > 0 else 0.0,
+                late_ticks=self.late, resyncs=self.resyncs, dropped_s=self.dropped_s,
+                max_lateness_s=self.max_lateness_s, mean_tick_s=self.busy_s / self.ticks if self.ticks else 0.0,
+            )
+
+
+def run_realtime(
+    cell: SimCell,
+    rate_hz: float = 250.0,
+    stop_event: threading.Event | None = None,
+    *,
+    max_catch_up_s: float = 0.1,
+    max_ticks: int | None = None,
+    monitor: RealtimeMonitor | None = None,
+    clock: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+) -> RealtimeStats:
+    """Tick ``cell`` at ``rate_hz`` in real time until ``stop_event`` is set (or ``max_ticks``).
+
+    Tick k is due at ``t0 + k / rate_hz`` (absolute deadlines: no drift). A late loop runs
+    due ticks back-to-back; more than ``max_catch_up_s`` behind, it skips ahead to now and
+    counts a resync (the simulation then runs slower than real time for that moment).
+
+    Args:
+        cell: the cell to tick.
+        rate_hz: tick rate [Hz]; the world's ``time_step_s`` should be ``1 / rate_hz``.
+        stop_event: set it (from another thread or a signal handler) to stop the loop.
+        max_catch_up_s: how far behind [s] the loop may run before it resynchronises.
+        max_ticks: stop after this many ticks (tests, benchmarks).
+        monitor: counters to update live (e.g. for a node that logs the real-time factor).
+        clock: monotonic clock [s].
+        sleep: sleeps for a duration [s].
+
+    Returns:
+        The final statistics.
+    """
+    if not (rate_hz > 0 and np.isfinite(rate_hz)):
+        raise TubeError(f"rate_hz {rate_hz!r} must be a positive number")
+    if stop_event is None and max_ticks is None:
+        raise TubeError("run_realtime needs a stop_event or max_ticks, or it never returns")
+    period = 1.0 / rate_hz
+    mon = monitor if monitor is not None else RealtimeMonitor()
+    stop = stop_event if stop_event is not None else threading.Event()
+    t0 = clock()
+    mon._t0, mon._now, mon.period_s = t0, t0, period
+    k = 0  # index of the next tick on the deadline grid
+    base = t0
+    while not stop.is_set() and (max_ticks is None or mon.ticks < max_ticks):
+        due = base + k * period
+        now = clock()
+        if now < due:
+            sleep(due - now)
+            now = clock()
+            if now < due:  # woke early (coarse sleep): wait again
+                continue
+        lateness = now - due
+        if lateness > max_catch_up_s:
+            skipped = int(lateness / period)
+            with mon._lock:
+                mon.resyncs += 1
+                mon.dropped_s += skipped * period
+            k += skipped
+            lateness -= skipped * period
+        start = clock()
+        cell.tick()
+        end = clock()
+        mon._update(end, lateness, end - start, late=lateness > period)
+        k += 1
+    with mon._lock:
+        mon._now = clock()
+    return mon.stats()
