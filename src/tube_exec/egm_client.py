@@ -10,6 +10,7 @@ with one ``EgmSensor`` to the address it came from. Non-blocking; the loop waits
 from __future__ import annotations
 
 import socket
+import sys
 
 import numpy as np
 
@@ -19,6 +20,9 @@ from tube_exec.egm.codec import RobotCodec, SensorCodec
 
 __all__ = ["EgmChannel"]
 
+#: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS; Python's socket module does not always define it).
+_LINUX_SO_TIMESTAMPNS = 35
+
 
 class EgmChannel:
     """One arm's EGM endpoint.
@@ -27,9 +31,12 @@ class EgmChannel:
         arm: which arm.
         bind_addr: ``(host, port)`` to listen on (port 0: any free port; see :attr:`address`).
         controller_host: accept EgmRobot only from this host (None: any, learning the sender).
+        kernel_timestamps: ask the kernel for receive timestamps (measures the wake-up delay).
 
     Attributes:
         robot: the last decoded EgmRobot (a :class:`RobotCodec` filled in place).
+        rx_kernel_time_s: when the kernel received it (``time.time()`` scale) [s], nan when
+            the platform gives no ``SO_TIMESTAMPNS``.
         received: EgmRobot messages decoded.
         decode_errors: datagrams that were not a well-formed EgmRobot.
         foreign: datagrams from another host (ignored).
@@ -38,10 +45,16 @@ class EgmChannel:
         sent: EgmSensor answers sent.
     """
 
-    def __init__(self, arm: Arm, bind_addr: tuple[str, int], *, controller_host: str | None = "127.0.0.1") -> None:
+    def __init__(self, arm: Arm, bind_addr: tuple[str, int], *, controller_host: str | None = "127.0.0.1",
+                 kernel_timestamps: bool = True) -> None:
         self.arm = arm
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 16)
+        so_ts = getattr(socket, "SO_TIMESTAMPNS", _LINUX_SO_TIMESTAMPNS if sys.platform.startswith("linux") else None)
+        self._timestamps = bool(kernel_timestamps and so_ts is not None)
+        if self._timestamps:
+            self._sock.setsockopt(socket.SOL_SOCKET, so_ts, 1)
+        self.rx_kernel_time_s = float("nan")
         self._sock.bind(bind_addr)
         self._sock.setblocking(False)
         self.address: tuple[str, int] = self._sock.getsockname()
@@ -72,7 +85,11 @@ class EgmChannel:
         got = False
         while True:
             try:
-                data, addr = self._sock.recvfrom(65536)
+                if self._timestamps:
+                    data, anc, _flags, addr = self._sock.recvmsg(65536, 64)
+                else:
+                    data, addr = self._sock.recvfrom(65536)
+                    anc = ()
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
@@ -89,6 +106,10 @@ class EgmChannel:
                 self.superseded += 1
             got = True
             self.peer = addr
+            for level, kind, raw in anc:  # the kernel's receive time (CLOCK_REALTIME)
+                if level == socket.SOL_SOCKET and len(raw) >= 16:
+                    self.rx_kernel_time_s = int.from_bytes(raw[:8], "little", signed=True) + \
+                        int.from_bytes(raw[8:16], "little", signed=True) * 1e-9
         if got:
             self.received += 1
             s = self.robot.seqno

@@ -99,6 +99,7 @@ class StepRecord:
         ok: it completed.
         duration_s: wall time from start to done (settled) [s].
         optimal_s: TOPP-RA's time-optimal duration of a joint path [s] (nan for gripper steps).
+        timing_s: time spent computing the TOPP-RA parameterisation [s] (nan for gripper steps).
     """
 
     name: str
@@ -106,6 +107,7 @@ class StepRecord:
     ok: bool
     duration_s: float
     optimal_s: float = float("nan")
+    timing_s: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -200,7 +202,7 @@ class MoveExecutor:
         end = self.clock() + timeout_s
         while self.clock() < end:
             if not self.loop.snapshot(arm).faults:
-                self._drain_stale_events()
+                self._drain_stale_events((arm,))
                 return True
             self.sleep(self._poll_s)
         return False
@@ -212,13 +214,13 @@ class MoveExecutor:
 
     def _run(self, steps) -> MoveOutcome:
         records: list[StepRecord] = []
-        self._drain_stale_events()
+        self._drain_stale_events(step.arm for step in steps)
         for i, step in enumerate(steps):
             t0 = self.clock()
             try:
                 if isinstance(step, JointPathStep):
-                    optimal = self._joint_step(step)
-                    records.append(StepRecord(step.name, "joint_path", True, self.clock() - t0, optimal))
+                    optimal, timing = self._joint_step(step)
+                    records.append(StepRecord(step.name, "joint_path", True, self.clock() - t0, optimal, timing))
                 else:
                     self._gripper_step(step)
                     records.append(StepRecord(step.name, "gripper", True, self.clock() - t0))
@@ -231,16 +233,14 @@ class MoveExecutor:
                 return self._outcome(False, f.fault, i, step.name, f.reason, records)
         return self._outcome(True, None, len(steps), None, "", records)
 
-    def _drain_stale_events(self) -> None:
-        while self.loop.events:
-            ev = self.loop.events.popleft()
-            if ev.kind == "fault" and self.on_fault is not None and ev.fault is not None:
-                self.on_fault(ev.fault)
+    def _drain_stale_events(self, arms) -> None:
+        for arm in set(arms):
+            while self._next_event(arm) is not None:
+                pass
 
-    def _next_event(self) -> LoopEvent | None:
-        try:
-            ev = self.loop.events.popleft()
-        except IndexError:
+    def _next_event(self, arm: Arm) -> LoopEvent | None:
+        ev = self.loop.pop_event(arm)
+        if ev is None:
             return None
         if ev.kind == "fault" and ev.fault is not None and self.on_fault is not None:
             self.on_fault(ev.fault)
@@ -261,15 +261,15 @@ class MoveExecutor:
         """Wait for the loop to latch and report a fault we raised."""
         end = self.clock() + timeout_s
         while self.clock() < end:
-            ev = self._next_event()
-            if ev is not None and ev.kind == "fault" and ev.arm is arm:
+            ev = self._next_event(arm)
+            if ev is not None and ev.kind == "fault":
                 return ev.fault
             if ev is None:
                 self.sleep(self._poll_s)
         faults = self.loop.snapshot(arm).faults
         return faults[0] if faults else None
 
-    def _joint_step(self, step: JointPathStep) -> float:
+    def _joint_step(self, step: JointPathStep) -> tuple[float, float]:
         arm = step.arm
         snap = self._check_arm_ready(arm)
         wp = np.array(step.waypoints_rad, dtype=float)
@@ -294,11 +294,11 @@ class MoveExecutor:
         deadline = self.clock() + planned_s * self.config.execution.step_timeout_factor + 1.0
         next_poll = self.clock()
         while True:
-            ev = self._next_event()
+            ev = self._next_event(arm)
             if ev is not None:
-                if ev.arm is arm and ev.kind == "done" and ev.token == token:
+                if ev.kind == "done" and ev.token == token:
                     break
-                if ev.arm is arm and ev.kind in ("fault", "rejected"):
+                if ev.kind in ("fault", "rejected"):
                     raise _Failure(f"step {step.name}: {ev.reason}", ev.fault)
                 continue
             now = self.clock()
@@ -310,7 +310,7 @@ class MoveExecutor:
                 raise _Failure(f"step {step.name}: not done {now - deadline + planned_s:.2f} s after a {planned_s:.2f} s plan")
             self.sleep(self._poll_s)
         self._settle(step, arm, wp[-1])
-        return result.trajectory.duration_s
+        return result.trajectory.duration_s, result.compute_time_s
 
     def _settle(self, step: JointPathStep, arm: Arm, goal: np.ndarray) -> None:
         ex = self.config.execution
@@ -325,8 +325,8 @@ class MoveExecutor:
             if self.clock() > end:
                 raise _Failure(f"step {step.name}: the arm stopped {err:.4f} rad from the goal "
                                f"(tolerance {ex.settle_tolerance_rad} rad)")
-            ev = self._next_event()
-            if ev is not None and ev.arm is arm and ev.kind == "fault":
+            ev = self._next_event(arm)
+            if ev is not None and ev.kind == "fault":
                 raise _Failure(f"step {step.name}: {ev.reason}", ev.fault)
             self.sleep(self._poll_s)
 
@@ -386,7 +386,7 @@ class MoveExecutor:
         while self.clock() < end:
             if self.loop.snapshot(arm).mode is StreamMode.HOLD:
                 return
-            ev = self._next_event()
+            ev = self._next_event(arm)
             if ev is None:
                 self.sleep(self._poll_s)
         self.loop.stop(arm)

@@ -8,8 +8,8 @@ at the feedback when the controller has already stopped) and is queued as an eve
 
 Loop discipline: ``time.monotonic`` clock (injectable for tests), preallocated buffers,
 no logging and no blocking per tick; the only hand-over with other threads is a bounded
-command queue (callers never wait: a full queue raises) and a bounded event deque, plus a
-per-arm snapshot copied under an uncontended lock.
+command queue (callers never wait: a full queue raises) and a bounded event deque per arm,
+plus a per-arm snapshot copied under an uncontended lock.
 
 Use :meth:`RtLoop.poll_once` to drive it step by step (tests, lock-step with a simulator) or
 :meth:`RtLoop.start` to run it in its own thread with a short GIL switch interval.
@@ -138,10 +138,12 @@ class RtLoop:
         self._fds = [a.channel.fileno() for a in self._arms.values()]
         self._by_fd = {a.channel.fileno(): a for a in self._arms.values()}
         self._commands: queue.Queue = queue.Queue(maxsize=config.loop.command_queue)
-        self.events: collections.deque[LoopEvent] = collections.deque(maxlen=256)
+        self._events: dict[Arm, collections.deque[LoopEvent]] = {
+            arm: collections.deque(maxlen=256) for arm in channels}
         self._lock = threading.Lock()
         n = config.loop.latency_samples
-        self.latency_s = np.zeros(n)  # ring buffer of reply latencies [s]
+        self.latency_s = np.zeros(n)  # ring buffer: EgmRobot decoded -> EgmSensor sent [s]
+        self.reply_latency_s = np.zeros(n)  # ring buffer: kernel received EgmRobot -> EgmSensor sent [s]
         self.latency_count = 0
         self._next_token = 1
         self._token_lock = threading.Lock()
@@ -186,6 +188,17 @@ class RtLoop:
         """Queue a fault found by the slow path (stops the arm like any other)."""
         self._submit(("fault", arm, name, cause))
 
+    def pop_event(self, arm: Arm) -> LoopEvent | None:
+        """The oldest unread event of ``arm`` (None when there is none); one reader per arm."""
+        try:
+            return self._events[arm].popleft()
+        except IndexError:
+            return None
+
+    def peek_events(self) -> list[LoopEvent]:
+        """A copy of every unread event of every arm (diagnostics and tests)."""
+        return [e for arm in self._events for e in list(self._events[arm])]
+
     def snapshot(self, arm: Arm) -> ArmSnapshot:
         """A consistent copy of ``arm``'s state."""
         a = self._arms[arm]
@@ -205,9 +218,15 @@ class RtLoop:
         return ArmSnapshot(arm, have, fb, ref, mode, token, ok, faults, cycle, rx)
 
     def latencies(self) -> np.ndarray:
-        """Copy of the recorded reply latencies [s] (the most recent ring-buffer content)."""
+        """Copy of the recorded processing latencies, EgmRobot decoded -> answer sent [s]."""
         n = min(self.latency_count, self.latency_s.size)
         return self.latency_s[:n].copy()
+
+    def reply_latencies(self) -> np.ndarray:
+        """Copy of the recorded reply latencies, kernel receive -> answer sent [s]: includes the
+        loop's wake-up and any wait for the GIL (nan without kernel timestamps)."""
+        n = min(self.latency_count, self.reply_latency_s.size)
+        return self.reply_latency_s[:n].copy()
 
     @property
     def arms(self) -> tuple[Arm, ...]:
@@ -229,7 +248,7 @@ class RtLoop:
         else:
             a.streamer.stop()
         a.pending_start = None
-        self.events.append(LoopEvent("fault", a.arm, a.token, fault, str(fault)))
+        self._events[a.arm].append(LoopEvent("fault", a.arm, a.token, fault, str(fault)))
 
     def _apply_commands(self, now: float) -> None:
         while True:
@@ -244,7 +263,7 @@ class RtLoop:
             if kind == "start":
                 if self.monitor.is_faulted(arm):  # refuse at once: the robot may be silent
                     f = self.monitor.latched(arm)[0]
-                    self.events.append(LoopEvent("rejected", arm, cmd[2], f, f"fault latched: {f}"))
+                    self._events[arm].append(LoopEvent("rejected", arm, cmd[2], f, f"fault latched: {f}"))
                 else:
                     a.pending_start = (cmd[2], cmd[3])
             elif kind == "stop":
@@ -267,15 +286,15 @@ class RtLoop:
         a.pending_start = None
         if self.monitor.is_faulted(a.arm):
             f = self.monitor.latched(a.arm)[0]
-            self.events.append(LoopEvent("rejected", a.arm, token, f, f"fault latched: {f}"))
+            self._events[a.arm].append(LoopEvent("rejected", a.arm, token, f, f"fault latched: {f}"))
             return
         if a.streamer.mode is not StreamMode.HOLD:
-            self.events.append(LoopEvent("rejected", a.arm, token, None, f"arm busy ({a.streamer.mode.name})"))
+            self._events[a.arm].append(LoopEvent("rejected", a.arm, token, None, f"arm busy ({a.streamer.mode.name})"))
             return
         f = self.monitor.check_start_state(a.arm, a.feedback, traj.q_rad[0], now)
         if f is not None:
             self._on_fault(a, f)
-            self.events.append(LoopEvent("rejected", a.arm, token, f, str(f)))
+            self._events[a.arm].append(LoopEvent("rejected", a.arm, token, f, str(f)))
             return
         if np.max(np.abs(a.streamer.q_ref_rad - traj.q_rad[0])) > 1e-12:
             a.streamer.reset(traj.q_rad[0])  # within the start tolerance of the feedback
@@ -303,7 +322,7 @@ class RtLoop:
         mode = s.step()
         a.channel.reply(s.q_ref_rad, s.dq_ref_rad_s)
         if before is StreamMode.TRACK and mode is StreamMode.HOLD:
-            self.events.append(LoopEvent("done", a.arm, a.token))
+            self._events[a.arm].append(LoopEvent("done", a.arm, a.token))
         # tracking: judged against the references of the last cycles (the controller lags)
         if a.states_ok and a.hist_n >= a.history.shape[0]:
             self._on_fault(a, self.monitor.check_tracking(a.arm, a.feedback, a.history, t_rx))
@@ -313,7 +332,9 @@ class RtLoop:
         with self._lock:
             a.snap_fb[:] = a.feedback
             a.snap_ref[:] = s.q_ref_rad
-        self.latency_s[self.latency_count % self.latency_s.size] = self.clock() - t_rx
+        i = self.latency_count % self.latency_s.size
+        self.latency_s[i] = self.clock() - t_rx
+        self.reply_latency_s[i] = time.time() - a.channel.rx_kernel_time_s
         self.latency_count += 1
         self.ticks += 1
 

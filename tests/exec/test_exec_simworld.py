@@ -43,7 +43,7 @@ def test_streamed_trajectories_tracked_on_pybullet_within_limits(sim_rig):
         rig.loop.start_trajectory(arm, r.trajectory)
     k0 = len(rig.feedback[Arm.LEFT])
     rig.cycle(max(t.n_samples for t, _ in trajs.values()) + 60)
-    assert not [e for e in rig.loop.events if e.kind in ("fault", "rejected")]
+    assert not [e for e in rig.loop.peek_events() if e.kind in ("fault", "rejected")]
     for arm, (t, goal) in trajs.items():
         fb = np.array(rig.feedback[arm][k0:])
         worst = max(
@@ -64,12 +64,14 @@ def test_overload_on_pybullet_is_a_collision_stop_detected_at_once(sim_rig):
     goal = start.copy()
     goal[0] += 0.6
     t = time_parameterize(np.array([start, goal]), LIMITS[arm]).trajectory
-    rig.loop.events.clear()
+    for a in Arm:  # forget what the previous test left
+        while rig.loop.pop_event(a) is not None:
+            pass
     rig.loop.start_trajectory(arm, t)
     rig.cycle(t.n_samples // 2)
     rig.controllers[arm].inject_overload()
     rig.cycle(1)
-    [f] = [e.fault for e in rig.loop.events if e.kind == "fault"]
+    [f] = [e.fault for e in rig.loop.peek_events() if e.kind == "fault"]
     assert f.name is FaultName.MOTOR_SUPERVISION and rig.controllers[arm].mci == MciState.ERROR
     rig.cycle(100)
     assert np.all(np.abs(rig.world.arm_dq_rad_s(arm)) < 0.01)

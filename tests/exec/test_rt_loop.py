@@ -33,7 +33,7 @@ def _traj(start, goal, mid=None):
 
 
 def _events(rig, kind=None):
-    return [e for e in rig.loop.events if kind is None or e.kind == kind]
+    return [e for e in rig.loop.peek_events() if kind is None or e.kind == kind]
 
 
 def test_both_arms_stream_a_trajectory_tracked_within_tolerance(rig):
@@ -62,6 +62,8 @@ def test_both_arms_stream_a_trajectory_tracked_within_tolerance(rig):
         assert rig.controllers[arm].stale_cycles == 0
     lat = rig.loop.latencies()
     assert lat.size > 0 and np.all(lat >= 0)
+    reply = rig.loop.reply_latencies()  # from the kernel's receive timestamp
+    assert reply.size == lat.size and np.all(np.isfinite(reply)) and np.all(reply >= lat - 1e-3)
 
 
 # (fault, injection, cycles before the condition exists)
@@ -125,7 +127,7 @@ def test_each_fault_is_detected_by_name_within_3_cycles_and_motion_stops(kin_wor
             if faults:
                 found = faults[0]
                 break
-        assert found is not None, f"{name.value} not detected within 3 cycles; events {list(rig.loop.events)}"
+        assert found is not None, f"{name.value} not detected within 3 cycles; events {rig.loop.peek_events()}"
         assert found.arm is arm and found.cause
         assert len([e for e in _events(rig, "fault") if e.fault.name is name]) == 1  # edge-triggered
         rig.cycle(150)
