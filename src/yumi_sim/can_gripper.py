@@ -65,6 +65,7 @@ __all__ = [
     "CanGripperBridge",
     "parse_send_command",
     "format_frame",
+    "make_component",
 ]
 
 #: Once an object is held, it counts as held until the fingers come within this fraction of
@@ -681,3 +682,16 @@ class CanGripperBridge:
         if not self._closed:
             self._closed = True
             self._server.close()
+
+
+def make_component(world: FingerWorld) -> CanGripperBridge:
+    """Component factory for ``config/sim.yaml`` (``yumi_sim.can_gripper:make_component``):
+    the bridge on ``world``, configured and bound as ``config/gripper.yaml`` says.
+
+    Raises:
+        ConfigError: ``gripper.yaml`` is invalid.
+        StateError: its host/port cannot be bound.
+    """
+    from tube_exec.gripper.config import load_gripper_config
+
+    return CanGripperBridge(world, load_gripper_config())

@@ -15,6 +15,7 @@ import time
 
 import pytest
 
+from tube_common.config import config_dir
 from tube_common.errors import ProtocolError, StateError
 from tube_common.plan import Arm
 from tube_exec.gripper import (
@@ -26,7 +27,7 @@ from tube_exec.gripper import (
     load_gripper_config,
 )
 from tube_exec.gripper.codec import FaultCode
-from yumi_sim.can_gripper import CanGripperBridge
+from yumi_sim.can_gripper import CanGripperBridge, make_component
 
 from .fingers import CellLoop, KinematicFingers, relaxed_config
 
@@ -237,3 +238,25 @@ def test_wrong_channel_is_one_clear_error(cell):
     cfg = dataclasses.replace(cell.config, bus=dataclasses.replace(cell.config.bus, channel="can7"))
     with pytest.raises(ProtocolError, match="refused can7.*unknown bus can7"):
         CanGripper(cfg, Arm.LEFT)
+
+
+def test_component_factory_serves_on_the_configured_port(tmp_path, monkeypatch):
+    # config/sim.yaml lists "yumi_sim.can_gripper:make_component"; both ends read gripper.yaml
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    text = (config_dir() / "gripper.yaml").read_text().replace("port: 29536", f"port: {port}")
+    (tmp_path / "gripper.yaml").write_text(text)
+    monkeypatch.setenv("TUBE_CONFIG_DIR", str(tmp_path))
+    world = KinematicFingers()
+    bridge = make_component(world)
+    try:
+        assert bridge.port == port
+        with CellLoop(world, bridge):
+            g = CanGripper(load_gripper_config(), Arm.RIGHT)
+            try:
+                assert g.wait_ready(WAIT_S) and g.open(0.02).ok
+            finally:
+                g.shutdown()
+    finally:
+        bridge.close()
