@@ -78,6 +78,11 @@ class SimCell:
         self._record_snapshot()
 
     @property
+    def closed(self) -> bool:
+        """True once :meth:`close` ran."""
+        return self._closed
+
+    @property
     def components(self) -> tuple[Component, ...]:
         """The components, in tick order."""
         return tuple(self._components)

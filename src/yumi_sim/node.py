@@ -10,6 +10,8 @@ started), then builds the pybullet world, sets ``/robot_description``, and runs:
   never waits for physics);
 - ``/yumi_sim/real_time_factor`` (``std_msgs/Float64``, 1 Hz) and a log line every
   ``node.rtf_log_period_s``;
+- ``/yumi_sim/markers`` (``visualization_msgs/MarkerArray``, 5 Hz): table, racks, tubes from
+  the physics, for rviz;
 - the service ``/yumi_sim/get_ground_truth`` (``tube_arrange/GetGroundTruth``): the present
   contents of every rack in the problem format, with poses.
 
@@ -39,6 +41,8 @@ __all__ = ["main", "load_component_factories"]
 NODE_NAME = "yumi_sim"
 GROUND_TRUTH_SERVICE = "/yumi_sim/get_ground_truth"
 RTF_TOPIC = "/yumi_sim/real_time_factor"
+MARKER_TOPIC = "/yumi_sim/markers"
+MARKER_RATE_HZ = 5.0
 
 
 def load_component_factories(path: Path | None = None) -> list[Callable[[SimWorld], Any]]:
@@ -137,6 +141,47 @@ class _JointStatePublisher(threading.Thread):
                               s.rtf, s.ticks, s.late_ticks, s.resyncs, s.mean_tick_s * 1e3)
 
 
+class _MarkerPublisher(threading.Thread):
+    """Publishes the table, racks and tubes from the physics on ``/yumi_sim/markers`` at a few Hz."""
+
+    def __init__(self, cell: SimCell, world: SimWorld, rate_hz: float, stop: threading.Event) -> None:
+        super().__init__(name="markers", daemon=True)
+        self._cell, self._world, self._period, self._stop_event = cell, world, 1.0 / rate_hz, stop
+
+    def run(self) -> None:
+        import rospy
+        from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
+        from std_msgs.msg import ColorRGBA
+        from visualization_msgs.msg import Marker, MarkerArray
+
+        from yumi_sim.markers import BoxMarker, static_markers, tube_markers
+
+        pub = rospy.Publisher(MARKER_TOPIC, MarkerArray, queue_size=2, latch=True)
+        while not self._stop_event.wait(self._period):
+            with self._cell.lock:
+                if self._cell.closed:
+                    break
+                values = static_markers(self._world) + tube_markers(self._world)
+            array = MarkerArray()
+            stamp = rospy.Time.now()
+            for v in values:
+                m = Marker()
+                m.header.frame_id = "world"
+                m.header.stamp = stamp
+                m.ns, m.id, m.action = v.ns, v.id, Marker.ADD
+                m.pose = Pose(Point(*v.xyz_world_m), Quaternion(*v.quat_world_xyzw))
+                if isinstance(v, BoxMarker):
+                    m.type, m.scale = Marker.CUBE, Vector3(*v.size_m)
+                else:
+                    m.type, m.scale = Marker.CYLINDER, Vector3(v.diameter_m, v.diameter_m, v.height_m)
+                m.color = ColorRGBA(*v.rgba)
+                array.markers.append(m)
+            try:
+                pub.publish(array)
+            except rospy.ROSException:
+                break
+
+
 def _validate(args: argparse.Namespace) -> tuple[Scene, SimConfig, str, list]:
     scene = load_scene(args.scene if args.scene is not None else default_scene_path())
     cfg = load_sim_config()
@@ -195,6 +240,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     monitor = RealtimeMonitor()
     publisher = _JointStatePublisher(cell, cfg.joint_states_rate_hz, stop, monitor, cfg.rtf_log_period_s)
     publisher.start()
+    markers = _MarkerPublisher(cell, world, MARKER_RATE_HZ, stop)
+    markers.start()
     rospy.loginfo("yumi_sim: %s: %d racks, %d tubes; physics at %.0f Hz, /joint_states at %.0f Hz",
                   scene.source, len(scene.racks), scene.n_tubes, 1.0 / cfg.time_step_s, cfg.joint_states_rate_hz)
     code = 0
@@ -208,6 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         stop.set()
         publisher.join(timeout=2.0)
+        markers.join(timeout=2.0)
         service.shutdown("stopping")
         try:
             cell.close()

@@ -40,6 +40,7 @@ from tube_common.errors import ConfigError, StateError, TubeError
 from tube_common.plan import Arm
 from tube_common.problem import EMPTY, Problem, problem_to_yaml
 from tube_common.robot import ARM_JOINT_NAMES, FINGER_JOINT_NAMES
+from yumi_sim.markers import rack_box_geometry
 from yumi_sim.robot_config import RobotConfig, load_robot_config
 from yumi_sim.scene import Scene, SceneRack, rotation_from_rpy, scene_rack_problem
 
@@ -304,35 +305,13 @@ class SimWorld:
     def _build_rack(self, rt: RackType, xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> int:
         """A static compound body: the floor and the hole walls (boxes), rack frame at the bottom centre."""
         cid = self.client
-        sx, sy = rt.size_x_m, rt.size_y_m
-        wall_h = rt.height_m - rt.base_m
-        boxes: list[tuple[list[float], list[float]]] = [([sx / 2, sy / 2, rt.base_m / 2], [0.0, 0.0, rt.base_m / 2])]
-        zc = rt.base_m + wall_h / 2
-        outer = rt.wall_m + rt.border_m
-        for k in range(rt.rows + 1):  # walls along x, between rows
-            y = (rt.rows / 2.0 - k) * rt.pitch_y_m
-            if k in (0, rt.rows):
-                t = outer
-                y = math.copysign(sy / 2 - t / 2, y)
-            else:
-                t = rt.wall_m
-            boxes.append(([sx / 2, t / 2, wall_h / 2], [0.0, y, zc]))
-        for k in range(rt.cols + 1):  # walls along y, between columns
-            x = (k - rt.cols / 2.0) * rt.pitch_x_m
-            if k in (0, rt.cols):
-                t = outer
-                x = math.copysign(sx / 2 - t / 2, x)
-            else:
-                t = rt.wall_m
-            boxes.append(([t / 2, sy / 2, wall_h / 2], [x, 0.0, zc]))
+        boxes = [([h / 2.0 for h in size], list(centre)) for centre, size in rack_box_geometry(rt)]
         kinds = [pb.GEOM_BOX] * len(boxes)
         halves = [b[0] for b in boxes]
         places = [b[1] for b in boxes]
         col = pb.createCollisionShapeArray(kinds, halfExtents=halves, collisionFramePositions=places, physicsClientId=cid)
         vis = pb.createVisualShapeArray(kinds, halfExtents=halves, visualFramePositions=places, physicsClientId=cid)
-        # A static rigid body (maximal coordinates), not a fixed multibody: a static rigid body does
-        # not join the simulation islands of the tubes standing in it, so resting tubes sleep
-        # while a gripper handles one of them.
+        # A static rigid body (maximal coordinates) rather than a fixed multibody.
         body = pb.createMultiBody(0.0, col, vis, list(xyz), _quat(rpy), useMaximalCoordinates=True,
                                   physicsClientId=cid)
         pb.changeVisualShape(body, -1, rgbaColor=list(rt.color_rgba), physicsClientId=cid)
