@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tube_common.errors import TubeError
 from tube_common.plan import Arm
@@ -150,3 +152,28 @@ def test_motion_that_never_settles_raises_motion_timeout(rig):
 def test_fault_code_out_of_range_is_misuse(rig):
     with pytest.raises(TubeError, match="fault code"):
         rig.fw.raise_fault(0, rig.t, rig.world)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    tube_mm=st.one_of(st.none(), st.floats(3.0, 45.0)),
+    expected_mm=st.floats(5.0, 45.0),
+    force_n=st.floats(0.5, 20.0),
+)
+def test_grip_holds_exactly_when_the_tube_stalls_the_fingers(tube_mm, expected_mm, force_n):
+    rig = Rig()
+    rig.send(Opcode.OPEN, 1, 0.05)
+    rig.run(0.5)
+    if tube_mm is not None:
+        rig.world.place_tube(Arm.LEFT, "t", tube_mm * 1e-3)
+    rig.send(Opcode.GRIP, 2, expected_mm * 1e-3, force_n)
+    rig.run(0.6)
+    st_ = rig.last_status()
+    assert st_.done and st_.seq == 2 and not st_.moving
+    target_mm = max(0.0, expected_mm - rig.cfg.grip.squeeze_m * 1e3)
+    margin_mm = rig.cfg.grip.stall_margin_m * 1e3
+    if tube_mm is None or tube_mm - target_mm < margin_mm - 1e-6:
+        assert not st_.object_held  # nothing there, or too thin to stop the fingers in time
+        assert st_.width_m * 1e3 == pytest.approx(max(target_mm, tube_mm or 0.0), abs=0.02)
+    elif tube_mm - target_mm > margin_mm + 1e-6:
+        assert st_.object_held and st_.width_m * 1e3 == pytest.approx(tube_mm, abs=0.02)
