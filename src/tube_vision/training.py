@@ -62,7 +62,7 @@ def train(
     *,
     seed: int = 0,
     epochs: int = 12,
-    batch_size: int = 256,
+    batch_size: int = 64,
     lr: float = 0.003,
     val_share: float = 0.15,
     progress: Callable[[int, float, float], None] | None = None,

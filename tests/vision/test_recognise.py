@@ -1,0 +1,165 @@
+"""recognise(): the committed model on scenes with known truth, the problem-format output,
+goal patterns from a scanned rack, and every bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from tube_common.problem import parse_problem
+from tube_vision.classifier import load_classifier
+from tube_vision.geometry import make_transform, pose_error
+from tube_vision.recognise import EMPTY_CLOUD, RecognitionStatus, goal_from_recognition, recognise
+
+from conftest import placement, scan_world
+
+GOAL_LIKE = ("1111..2222", "1111..2222", "1111..2222", "333....333", "333....333")
+
+
+@pytest.fixture(scope="module")
+def model(vision_cfg):
+    return load_classifier(vision_cfg.model_path, vision_cfg)
+
+
+def _check_rack(rec_rack, truth_rows):
+    wrong = [(r, c) for r, row in enumerate(rec_rack.rows) for c, ch in enumerate(row) if ch not in ("?", truth_rows[r][c])]
+    assert not wrong, f"confidently wrong holes: {wrong}"
+
+
+@pytest.mark.parametrize("xy,yaw,rows,seed", [
+    ((0.40, 0.0), -90.0, None, 31),
+    ((0.33, 0.07), -70.0, GOAL_LIKE, 32),
+    ((0.46, -0.06), -112.0, ("." * 10,) * 5, 33),
+])
+def test_recognises_a_known_scene(vision_cfg, sensor_cfg, model, xy, yaw, rows, seed):
+    p = placement(vision_cfg, xy, yaw, rows)
+    _, scan = scan_world(vision_cfg, sensor_cfg, [p], seed=seed)
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    assert rec.ok, rec.reason
+    (rack,) = rec.racks
+    assert rack.name == vision_cfg.rack.names[0] and rack.rack_type == p.rack_type.name
+    dt, dr = pose_error(rack.T_world_rack, p.T_world_rack)
+    assert dt < 0.001 and dr < math.radians(0.5)
+    _check_rack(rack, p.rows)
+    n_unknown = len(rack.unknown_holes)
+    assert n_unknown <= 1
+    assert rack.rows == p.rows or n_unknown
+    assert set(rec.timings_s) >= {"detect", "classify", "total"}
+
+
+def test_state_yaml_is_the_problem_format_with_pose_and_confidence(vision_cfg, sensor_cfg, model):
+    p = placement(vision_cfg, (0.38, 0.03), -84.0)
+    _, scan = scan_world(vision_cfg, sensor_cfg, [p], seed=34)
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    text = rec.to_state_yaml()
+    problem = parse_problem(text, "<state_yaml>", require_goal=False, allow_unknown=True)
+    rack = problem.racks[0]
+    assert rack.name == "main" and rack.rack_type == "rack_5x10"
+    assert rack.state == rec.racks[0].rows
+    pose = rack.raw["pose"]
+    T = make_transform(pose["xyz"], pose["rpy"])
+    dt, dr = pose_error(T, p.T_world_rack)
+    assert dt < 0.001 and dr < math.radians(0.5)
+    conf = [[float(v) for v in line.split()] for line in rack.raw["confidence"]]
+    assert len(conf) == 5 and all(len(row) == 10 for row in conf)
+    assert all(0.0 <= v <= 1.0 for row in conf for v in row)
+    assert dict(problem.tube_types) == {c: t.name for c, t in vision_cfg.tube_types.items()}
+
+
+def test_low_confidence_holes_are_unknown_never_guessed(vision_cfg, sensor_cfg, model):
+    p = placement(vision_cfg)
+    _, scan = scan_world(vision_cfg, sensor_cfg, [p], seed=35)
+    strict = dataclasses.replace(vision_cfg, confidence_threshold=1.0)
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, strict, model)
+    assert rec.ok
+    rack = rec.racks[0]
+    for r in range(5):
+        for c in range(10):
+            assert (rack.rows[r][c] == "?") == (rack.confidence[r][c] < 1.0)
+    if rack.unknown_holes:
+        assert "unknown" in rec.reason
+
+
+def test_goal_pattern_from_a_scanned_rack(vision_cfg, sensor_cfg, model):
+    p = placement(vision_cfg, rows=GOAL_LIKE)
+    _, scan = scan_world(vision_cfg, sensor_cfg, [p], seed=36)
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    rows, why = goal_from_recognition(rec, "main")
+    assert why == "" and rows == GOAL_LIKE
+    rows, why = goal_from_recognition(rec, "elsewhere")
+    assert rows is None and "no rack 'elsewhere'" in why
+    strict = dataclasses.replace(vision_cfg, confidence_threshold=1.0)
+    rec2 = recognise(scan.points_sensor, scan.T_world_sensor, strict, model)
+    if rec2.racks[0].unknown_holes:
+        rows, why = goal_from_recognition(rec2, "main")
+        assert rows is None and "unknown" in why
+
+
+def test_empty_cloud(vision_cfg, sensor_cfg, model):
+    rec = recognise(np.zeros((0, 3), np.float32), sensor_cfg.T_world_sensor, vision_cfg, model)
+    assert rec.status is RecognitionStatus.BAD_INPUT and rec.reason == EMPTY_CLOUD
+    assert rec.to_state_yaml() == ""
+
+
+@pytest.mark.parametrize("points,text", [
+    (np.zeros((10, 2)), "(N, 3)"),
+    (np.array([["a", "b", "c"]]), "(N, 3)"),
+    (np.zeros(3), "(N, 3)"),
+])
+def test_malformed_clouds(vision_cfg, sensor_cfg, model, points, text):
+    rec = recognise(points, sensor_cfg.T_world_sensor, vision_cfg, model)
+    assert rec.status is RecognitionStatus.BAD_INPUT and text in rec.reason
+
+
+def test_bad_calibration(vision_cfg, model):
+    T = np.eye(4)
+    T[0, 0] = 2.0
+    rec = recognise(np.ones((10, 3)), T, vision_cfg, model)
+    assert rec.status is RecognitionStatus.BAD_INPUT and "T_world_sensor" in rec.reason
+
+
+def test_nan_points_are_rejected_or_dropped_as_configured(vision_cfg, sensor_cfg, model):
+    p = placement(vision_cfg)
+    _, scan = scan_world(vision_cfg, sensor_cfg, [p], seed=37)
+    pts = scan.points_sensor.copy()
+    pts[::1000] = np.nan
+    n_nan = len(pts[::1000])
+    rec = recognise(pts, scan.T_world_sensor, vision_cfg, model)
+    assert rec.status is RecognitionStatus.BAD_INPUT
+    assert f"{n_nan} non-finite" in rec.reason
+    drop = dataclasses.replace(vision_cfg, non_finite_points="drop")
+    rec = recognise(pts, scan.T_world_sensor, drop, model)
+    assert rec.ok
+    _check_rack(rec.racks[0], p.rows)
+    all_nan = np.full((100, 3), np.nan, np.float32)
+    assert recognise(all_nan, scan.T_world_sensor, drop, model).reason == EMPTY_CLOUD
+
+
+def test_no_rack_and_overlapping_racks(vision_cfg, sensor_cfg, model):
+    _, scan = scan_world(vision_cfg, sensor_cfg, [], seed=38)
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    assert rec.status is RecognitionStatus.NO_RACK and rec.racks == ()
+    a = placement(vision_cfg, (0.40, 0.02), -90.0, name="a")
+    b = placement(vision_cfg, (0.43, -0.06), -50.0, name="b")
+    _, scan = scan_world(vision_cfg, sensor_cfg, [a, b], seed=39)
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    assert rec.status is RecognitionStatus.SEVERAL_RACKS
+
+
+def test_recognises_the_simulator_default_scene(vision_cfg, sensor_cfg, model):
+    world_mod = pytest.importorskip("yumi_sim.world")
+    from yumi_sim.phoxi import PhoxiSim
+    from yumi_sim.scene import default_scene_path, load_scene
+
+    with world_mod.SimWorld(load_scene(default_scene_path())) as world:
+        scan = PhoxiSim(world, sensor_cfg).scan(np.random.default_rng(40))
+        truth = world.ground_truth()["racks"][0]
+        T_true = world.T_world_rack("main")
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    assert rec.ok, rec.reason
+    dt, dr = pose_error(rec.racks[0].T_world_rack, T_true)
+    assert dt < 0.001 and dr < math.radians(0.5)
+    _check_rack(rec.racks[0], tuple(truth["state"]))
