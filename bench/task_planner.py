@@ -1,0 +1,175 @@
+"""Benchmark of the task planner on seeded random racks; prints a markdown table.
+
+Instances: 5x10 racks with 2-4 tube types, goal patterns of four shapes (column blocks,
+alternating columns, row bands, column blocks mixed with ``*``) and 6 to 45 tubes placed
+at random; and two-rack separations (a 5x10 source rack whose goal keeps type 1, an empty
+5x10 target rack whose goal takes the other types). Per size: solved %, median and p95
+time, median ``n_moves / lower_bound``, optimal % (proved), and the failures.
+
+Usage:
+    .venv/bin/python bench/task_planner.py            # full run (a few minutes)
+    .venv/bin/python bench/task_planner.py --quick    # fewer instances per size
+    .venv/bin/python bench/task_planner.py --optimal --sizes 6,10 --per-size 8
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import random
+import statistics
+import sys
+import time
+
+from tube_common.problem import Problem, RackProblem
+from tube_planner_daemon.task import TaskStatus, plan_task
+
+ROWS, COLS = 5, 10
+SHAPES = ("columns", "alternating", "rows", "mixed")
+
+
+def goal_pattern(shape: str, n_types: int, rng: random.Random) -> list[str]:
+    """Goal rows of a 5x10 rack for ``n_types`` types in one of :data:`SHAPES`."""
+    types = "123456789"[:n_types]
+    if shape in ("columns", "mixed"):
+        cuts = [round(i * COLS / n_types) for i in range(n_types + 1)]
+        row = "".join(types[i] * (cuts[i + 1] - cuts[i]) for i in range(n_types))
+        grid = [list(row) for _ in range(ROWS)]
+        if shape == "mixed":
+            for r in range(ROWS):
+                for c in range(COLS):
+                    if rng.random() < 0.2:
+                        grid[r][c] = "*"
+        return ["".join(g) for g in grid]
+    if shape == "alternating":
+        row = "".join(types[c % n_types] for c in range(COLS))
+        return [row] * ROWS
+    if shape == "rows":
+        cuts = [round(i * ROWS / n_types) for i in range(n_types + 1)]
+        out = []
+        for i in range(n_types):
+            out += [types[i] * COLS] * (cuts[i + 1] - cuts[i])
+        return out
+    raise ValueError(shape)
+
+
+def _types_for(goal: list[str], n_tubes: int, n_types: int, rng: random.Random) -> list[str]:
+    """Tube types for ``n_tubes`` tubes that fit the goal's capacity, every type at least once if possible."""
+    own = {t: sum(row.count(t) for row in goal) for t in "123456789"[:n_types]}
+    star = sum(row.count("*") for row in goal)
+    out = []
+    order = list(own) + [rng.choice(list(own)) for _ in range(n_tubes)]
+    for t in order:
+        if len(out) == n_tubes:
+            break
+        if own[t] > 0:
+            own[t] -= 1
+        elif star > 0:
+            star -= 1
+        else:
+            continue
+        out.append(t)
+    return out
+
+
+def single_rack(n_tubes: int, shape: str, n_types: int, rng: random.Random) -> Problem:
+    """A random 5x10 problem."""
+    goal = goal_pattern(shape, n_types, rng)
+    tubes = _types_for(goal, n_tubes, n_types, rng)
+    cells = ["."] * (ROWS * COLS)
+    for t, i in zip(tubes, rng.sample(range(ROWS * COLS), len(tubes))):
+        cells[i] = t
+    state = tuple("".join(cells[r * COLS : (r + 1) * COLS]) for r in range(ROWS))
+    return Problem(racks=(RackProblem("main", "rack_5x10", state, tuple(goal)),))
+
+
+def separation(n_tubes: int, n_types: int, rng: random.Random) -> Problem:
+    """Two racks: keep type 1 in ``source``, move the other types into the empty ``target``."""
+    types = "123456789"[:n_types]
+    tubes = list(types) + [rng.choice(types) for _ in range(n_tubes - n_types)]
+    cells = ["."] * (ROWS * COLS)
+    for t, i in zip(tubes, rng.sample(range(ROWS * COLS), len(tubes))):
+        cells[i] = t
+    state = tuple("".join(cells[r * COLS : (r + 1) * COLS]) for r in range(ROWS))
+    source = RackProblem("source", "rack_5x10", state, ("1" * COLS,) * ROWS)
+    others = types[1:]
+    cuts = [round(i * COLS / len(others)) for i in range(len(others) + 1)]
+    row = "".join(others[i] * (cuts[i + 1] - cuts[i]) for i in range(len(others)))
+    target = RackProblem("target", "rack_5x10", ("." * COLS,) * ROWS, (row,) * ROWS)
+    return Problem(racks=(source, target))
+
+
+def _pct(values: list[float], q: float) -> float:
+    values = sorted(values)
+    return values[min(len(values) - 1, int(round(q * (len(values) - 1))))]
+
+
+def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: bool, kinds: list[str]) -> list[str]:
+    """Run the benchmark; return the markdown table lines."""
+    lines = [
+        "| instances | tubes | n | solved % | infeasible | timeout | median time [s] | p95 time [s] "
+        "| median n_moves/lower_bound | max n_moves/lower_bound | optimal % |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for kind in kinds:
+        for size in sizes:
+            rng = random.Random(f"{seed}-{kind}-{size}")
+            times, ratios = [], []
+            solved = infeasible = timeouts = proved = 0
+            for i in range(per_size):
+                n_types = 2 + i % 3
+                if kind == "single":
+                    problem = single_rack(size, SHAPES[i % len(SHAPES)], n_types, rng)
+                else:
+                    problem = separation(size, 2 + i % 2, rng)
+                t0 = time.perf_counter()
+                res = plan_task(problem, optimal=optimal, timeout_s=timeout_s)
+                times.append(time.perf_counter() - t0)
+                if res.status is TaskStatus.SOLVED:
+                    solved += 1
+                    proved += res.optimal
+                    if res.lower_bound:
+                        ratios.append(res.n_moves / res.lower_bound)
+                elif res.status is TaskStatus.INFEASIBLE:
+                    infeasible += 1
+                elif res.status is TaskStatus.TIMEOUT:
+                    timeouts += 1
+                else:
+                    raise RuntimeError(f"benchmark made an invalid instance: {res.reason}")
+            ratio_med = f"{statistics.median(ratios):.3f}" if ratios else "-"
+            ratio_max = f"{max(ratios):.3f}" if ratios else "-"
+            lines.append(
+                f"| {'5x10' if kind == 'single' else '5x10 -> new 5x10'} | {size} | {per_size} "
+                f"| {100 * solved / per_size:.0f} | {infeasible} | {timeouts} "
+                f"| {statistics.median(times):.3f} | {_pct(times, 0.95):.3f} | {ratio_med} | {ratio_max} "
+                f"| {100 * proved / max(solved, 1):.0f} |"
+            )
+            print(lines[-1], file=sys.stderr, flush=True)
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="8 instances per size instead of 24")
+    ap.add_argument("--per-size", type=int, default=None, help="instances per size")
+    ap.add_argument("--sizes", default="6,10,14,20,25,30,35,40,45", help="comma-separated tube counts")
+    ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--timeout", type=float, default=10.0, help="per-instance budget [s]")
+    ap.add_argument("--optimal", action="store_true", help="benchmark the --optimal mode")
+    ap.add_argument("--kinds", default="single,separation", help="single and/or separation")
+    args = ap.parse_args(argv)
+    per_size = args.per_size or (8 if args.quick else 24)
+    sizes = [int(s) for s in args.sizes.split(",") if s]
+    kinds = [k for k in args.kinds.split(",") if k]
+    t0 = time.perf_counter()
+    lines = run(sizes, per_size, args.seed, args.timeout, args.optimal, kinds)
+    mode = "optimal" if args.optimal else "fast (default)"
+    print(f"task planner benchmark: mode {mode}, seed {args.seed}, timeout {args.timeout:g} s, "
+          f"python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+          f"total {time.perf_counter() - t0:.0f} s\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,33 @@
+"""The task planner: A* over rack states with the simple filters, the weight map and multi-rack moves.
+
+ROS-free. The combined planner calls :func:`plan_task` and records failures in a
+:class:`WeightMap` before re-planning from the present :class:`TaskState`.
+"""
+
+from tube_planner_daemon.task.search import FAST_WEIGHT, TaskPlanResult, TaskStatus, capacity_problem, plan_task
+from tube_planner_daemon.task.state import (
+    PATTERNS,
+    RackLayout,
+    TaskMove,
+    TaskState,
+    accessible_mask,
+    is_legal,
+    open_patterns,
+)
+from tube_planner_daemon.task.weights import WeightMap
+
+__all__ = [
+    "FAST_WEIGHT",
+    "PATTERNS",
+    "RackLayout",
+    "TaskMove",
+    "TaskPlanResult",
+    "TaskState",
+    "TaskStatus",
+    "WeightMap",
+    "accessible_mask",
+    "capacity_problem",
+    "is_legal",
+    "open_patterns",
+    "plan_task",
+]

@@ -1,0 +1,625 @@
+"""A* over rack states (seed Text S3), with the weight map (Text S4) and multi-rack moves (Text S7).
+
+Each node is a state of all racks; a move picks one tube and places it into an empty hole,
+children come only from moves that pass the six simple filters and that the weight map
+allows; ``g`` is the number of moves so far and ``h`` the number of misplaced tubes. Among
+equal priorities the smaller ``h`` goes first (Text S3), then the newest node.
+
+Two modes:
+
+- default (fast): weighted A*, priority ``g + w * h`` (``w`` = :data:`FAST_WEIGHT`), with a
+  second tie-break that prefers moving tubes out of the 3x3 neighbourhoods that block a
+  misplaced tube or a goal hole. It finds plans quickly on crowded racks, where tubes that
+  block others need temporary places. Optimality is reported only where it is proved: when
+  the plan's length equals the admissible bound of the start state (below).
+- ``optimal=True``: A* with the admissible, consistent heuristic ``h + [no direct move]``:
+  the misplaced count, plus one when no misplaced tube can reach a hole that admits it in
+  one legal move (then the next move is necessarily an extra one). The first plan found is
+  the shortest; a spent budget is reported as ``timeout``, never as a worse plan.
+
+Both modes are complete: an exhausted search space is a proof of infeasibility.
+"""
+
+from __future__ import annotations
+
+import heapq
+import random
+import time
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any, Mapping
+
+from tube_common.errors import ProblemFormatError
+from tube_common.problem import Problem, TYPE_CHARS
+from tube_planner_daemon.task.state import RackLayout, TaskMove, TaskState, access_levels, accessible_mask
+from tube_planner_daemon.task.weights import WeightMap
+
+__all__ = [
+    "FAST_WEIGHT",
+    "TaskStatus",
+    "TaskPlanResult",
+    "capacity_problem",
+    "plan_task",
+]
+
+FAST_WEIGHT = 2.0  #: weight of h in the default mode's priority g + w * h
+_EMPTY_B = ord(".")
+_CHECK_EVERY = 64  # expansions between clock checks
+
+
+class TaskStatus(str, Enum):
+    """Outcome of a task search (the plan format's ``status``)."""
+
+    SOLVED = "solved"
+    INFEASIBLE = "infeasible"
+    TIMEOUT = "timeout"
+    INVALID = "invalid"
+
+
+@dataclass(frozen=True)
+class TaskPlanResult:
+    """Result of :func:`plan_task`.
+
+    Attributes:
+        status: solved, infeasible, timeout or invalid.
+        reason: empty when solved; otherwise one line saying why.
+        moves: the plan, in execution order (empty unless solved).
+        n_moves: ``len(moves)``.
+        lower_bound: number of misplaced tubes at the start (no plan is shorter).
+        optimal: True only where no shorter plan exists (proved).
+        expanded: number of states expanded.
+        time_s: wall-clock time of the search [s].
+    """
+
+    status: TaskStatus
+    reason: str
+    moves: tuple[TaskMove, ...]
+    n_moves: int
+    lower_bound: int
+    optimal: bool
+    expanded: int
+    time_s: float
+
+    @property
+    def solved(self) -> bool:
+        """True if a plan was found."""
+        return self.status is TaskStatus.SOLVED
+
+    def to_dict(self) -> dict[str, Any]:
+        """The plan format's JSON object (``spec/problem-format.md``)."""
+        return {
+            "status": self.status.value,
+            "reason": self.reason,
+            "moves": [m.to_dict() for m in self.moves],
+            "n_moves": self.n_moves,
+            "lower_bound": self.lower_bound,
+            "optimal": self.optimal,
+            "expanded": self.expanded,
+            "time_s": round(self.time_s, 6),
+        }
+
+
+def capacity_problem(state: TaskState) -> str:
+    """Why the goal can never hold the tubes of ``state`` (empty string if capacity suffices).
+
+    Every type needs at least as many holes admitting it as it has tubes, and the types that
+    need the ``*`` holes must fit into them together.
+    """
+    lay = state.layout
+    counts = {t: 0 for t in TYPE_CHARS}
+    for _, t in state.tubes():
+        counts[t] += 1
+    star = 0
+    own = {t: 0 for t in TYPE_CHARS}
+    for goal in lay.goals:
+        for row in goal:
+            for ch in row:
+                if ch == "*":
+                    star += 1
+                elif ch != ".":
+                    own[ch] += 1
+    for t in TYPE_CHARS:
+        if counts[t] > own[t] + star:
+            return f"type '{t}': {counts[t]} tubes but only {own[t] + star} holes admit it"
+    over = {t: counts[t] - own[t] for t in TYPE_CHARS if counts[t] > own[t]}
+    if sum(over.values()) > star:
+        names = ", ".join(f"'{t}'" for t in over)
+        return f"types {names} need {sum(over.values())} of the {star} '*' holes"
+    return ""
+
+
+def _result(status: TaskStatus, reason: str, lb: int, t0: float, expanded: int = 0) -> TaskPlanResult:
+    return TaskPlanResult(status, reason, (), 0, lb, False, expanded, time.monotonic() - t0)
+
+
+def plan_task(
+    problem_or_state: Problem | TaskState,
+    *,
+    weight_map: WeightMap | Mapping[str, Any] | None = None,
+    optimal: bool = False,
+    timeout_s: float = 10.0,
+    max_expanded: int | None = None,
+    weight: float | None = None,
+) -> TaskPlanResult:
+    """Plan the moves that bring every tube into a hole whose goal admits it.
+
+    Args:
+        problem_or_state: a parsed problem, or a state (e.g. the present state, to re-plan).
+        weight_map: recorded failures to avoid (a WeightMap or its plain dict).
+        optimal: prove the shortest plan (A* with an admissible heuristic) or report timeout.
+        timeout_s: wall-clock budget [s].
+        max_expanded: budget in expanded states (None: unlimited).
+        weight: default mode only: weight of h (default :data:`FAST_WEIGHT`); 1.0 is plain A*.
+
+    Returns:
+        The result; expected failures are values (``invalid`` for a malformed or
+        over-capacity problem, ``infeasible``, ``timeout``), never exceptions.
+    """
+    t0 = time.monotonic()
+    if isinstance(problem_or_state, TaskState):
+        state = problem_or_state
+    else:
+        try:
+            state = TaskState.from_problem(problem_or_state)
+        except ProblemFormatError as exc:
+            return _result(TaskStatus.INVALID, str(exc), 0, t0)
+    lb = state.misplaced()
+    why = capacity_problem(state)
+    if why:
+        return _result(TaskStatus.INVALID, why, lb, t0)
+    if not (timeout_s > 0):
+        return _result(TaskStatus.INVALID, f"timeout {timeout_s!r} s must be positive", lb, t0)
+    if isinstance(weight_map, Mapping) or weight_map is None:
+        weight_map = WeightMap.from_dict(weight_map)
+    w = 1.0 if optimal else float(FAST_WEIGHT if weight is None else weight)
+    if not w >= 1.0:
+        return _result(TaskStatus.INVALID, f"weight {weight!r} must be at least 1", lb, t0)
+    if optimal:
+        return _search(state, weight_map, w=1.0, optimal=True, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded)
+    return _search_fast(state, weight_map, w=w, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded)
+
+
+def _search(
+    start: TaskState,
+    wm: WeightMap,
+    *,
+    w: float,
+    optimal: bool,
+    t0: float,
+    timeout_s: float,
+    max_expanded: int | None,
+) -> TaskPlanResult:
+    lay: RackLayout = start.layout
+    stride = lay.stride
+    admit = lay.admit
+    compiled = wm.compiled(start)
+    use_wm = not compiled.empty
+    deadline = t0 + timeout_s
+    budget = max_expanded if max_expanded is not None else -1
+    lb = start.misplaced()
+    heappush, heappop = heapq.heappush, heapq.heappop
+
+    cells_of: list[bytes] = [start.cells]
+    parent_of: list[int] = [-1]
+    move_of: list[tuple[int, int]] = [(-1, -1)]
+    visited: dict[bytes, int] = {}
+    # entry: (priority, h, tie, -counter, parent node, src, dst, g, bumped)
+    heap: list[tuple[Any, ...]] = [(w * lb, lb, 0, 0, -1, -1, -1, 0, False)]
+    counter = 0
+    expanded = 0
+    best_h = lb
+    root_bound = lb
+    goal_node = -1
+    goal_last: tuple[int, int] = (-1, -1)
+
+    def occupancy_and_types(cells: bytes) -> tuple[int, int]:
+        occ = 0
+        ok = 0
+        for i, b in enumerate(cells):
+            if b != _EMPTY_B:
+                bit = 1 << i
+                occ |= bit
+                if admit[b] & bit:
+                    ok |= bit
+        return occ, ok
+
+    if lb == 0:
+        return TaskPlanResult(TaskStatus.SOLVED, "", (), 0, 0, True, 0, time.monotonic() - t0)
+
+    while heap:
+        entry = heappop(heap)
+        _, h, _, _, parent, src, dst, g, bumped = entry
+        if parent < 0:
+            cells = start.cells
+        else:
+            pc = bytearray(cells_of[parent])
+            pc[dst] = pc[src]
+            pc[src] = _EMPTY_B
+            cells = bytes(pc)
+        if cells in visited:
+            continue
+
+        expanded += 1
+        if budget >= 0 and expanded > budget:
+            return TaskPlanResult(
+                TaskStatus.TIMEOUT,
+                f"no plan within {max_expanded} expanded states; the best state reached leaves "
+                f"{best_h} of {lb} tubes misplaced",
+                (), 0, lb, False, expanded - 1, time.monotonic() - t0,
+            )
+        if expanded % _CHECK_EVERY == 0 and time.monotonic() > deadline:
+            return TaskPlanResult(
+                TaskStatus.TIMEOUT,
+                f"no plan within {timeout_s:g} s ({expanded} states expanded); the best state reached "
+                f"leaves {best_h} of {lb} tubes misplaced",
+                (), 0, lb, False, expanded, time.monotonic() - t0,
+            )
+
+        occ, ok = occupancy_and_types(cells)
+        acc = accessible_mask(lay, occ)
+        pickable = acc & occ
+        misplaced = occ & ~ok
+        # children as (src, dst, dh)
+        children: list[tuple[int, int, int]] = []
+        direct = False
+        p = pickable
+        while p:
+            low = p & -p
+            s = low.bit_length() - 1
+            p ^= low
+            if use_wm and compiled.pick_mask >> s & 1 and compiled.pick_blocked(cells, s):
+                continue
+            occ_s = occ ^ low
+            dsts = accessible_mask(lay, occ_s) & ~occ & ~low
+            k = cells[s]
+            goal_dsts = dsts & admit[k]
+            mis_s = 1 if misplaced & low else 0
+            for mask, dh in ((goal_dsts, -mis_s), (dsts & ~goal_dsts, 1 - mis_s)):
+                while mask:
+                    lowd = mask & -mask
+                    d = lowd.bit_length() - 1
+                    mask ^= lowd
+                    if use_wm and compiled.place_mask >> d & 1 and compiled.place_blocked(cells, s, d):
+                        continue
+                    children.append((s, d, dh))
+                    if dh < 0:
+                        direct = True
+
+        if optimal and not bumped and not direct:
+            # admissible bump: the next move cannot reduce the misplaced count
+            if parent < 0:
+                root_bound = lb + 1
+            heappush(heap, (entry[0] + 1, h, entry[2], entry[3], parent, src, dst, g, True))
+            expanded -= 1
+            continue
+        if parent < 0 and not direct:
+            root_bound = lb + 1
+
+        node = len(cells_of)
+        visited[cells] = node
+        cells_of.append(cells)
+        parent_of.append(parent)
+        move_of.append((src, dst))
+        if h < best_h:
+            best_h = h
+
+        g1 = g + 1
+        for s, d, dh in children:
+            h1 = h + dh
+            if h1 == 0:
+                goal_node, goal_last = node, (s, d)
+                break
+            counter += 1
+            heappush(heap, (g1 + w * h1, h1, 0, -counter, node, s, d, g1, False))
+        if goal_node >= 0:
+            break
+
+    elapsed = time.monotonic() - t0
+    if goal_node < 0:
+        why = "no sequence of legal moves reaches the goal"
+        if use_wm:
+            why += f" while avoiding the {len(wm)} recorded failures"
+        return TaskPlanResult(
+            TaskStatus.INFEASIBLE, f"{why} ({expanded} states explored)", (), 0, lb, False, expanded, elapsed
+        )
+    # rebuild the plan
+    pairs = [goal_last]
+    n = goal_node
+    while parent_of[n] >= 0:
+        pairs.append(move_of[n])
+        n = parent_of[n]
+    pairs.reverse()
+    moves = []
+    cells = bytearray(start.cells)
+    for s, d in pairs:
+        moves.append(TaskMove(chr(cells[s]), lay.holes[s], lay.holes[d]))  # type: ignore[arg-type]
+        cells[d], cells[s] = cells[s], _EMPTY_B
+    proved = optimal or len(moves) <= root_bound
+    return TaskPlanResult(TaskStatus.SOLVED, "", tuple(moves), len(moves), lb, proved, expanded, elapsed)
+
+
+class _Expander:
+    """Generates the legal, allowed children of a state with their misplaced count and guide value.
+
+    The guide (default mode only) estimates the moves still needed: the misplaced count
+    ``m``, plus per misplaced tube 0 / 1 / 2 as it can be picked now / some filter pattern
+    around it has one blocking tube / more, plus per type with misplaced tubes 0 / 1 / 2
+    for the best empty hole admitting it (open / one blocker / more; 1 if none is empty).
+    """
+
+    def __init__(self, start: TaskState, wm: WeightMap) -> None:
+        self.lay = start.layout
+        self.admit = self.lay.admit
+        self.compiled = wm.compiled(start)
+        self.use_wm = not self.compiled.empty
+        self.real = self.lay.real_mask
+        self.evaluated = 0
+
+    def children(self, cells: bytes) -> tuple[int, list[tuple[int, int, bytes, int, int]]]:
+        """``(m, [(src, dst, child cells, child m, child guide), ...])`` of ``cells``."""
+        lay, admit, compiled, use_wm, real = self.lay, self.admit, self.compiled, self.use_wm, self.real
+        occ = 0
+        mis_t: dict[int, int] = {}
+        for i, b in enumerate(cells):
+            if b != _EMPTY_B:
+                bit = 1 << i
+                occ |= bit
+                if not admit[b] & bit:
+                    mis_t[b] = mis_t.get(b, 0) | bit
+        misplaced = 0
+        for v in mis_t.values():
+            misplaced |= v
+        m = misplaced.bit_count()
+        out: list[tuple[int, int, bytes, int, int]] = []
+        p = accessible_mask(lay, occ) & occ
+        while p:
+            low = p & -p
+            s = low.bit_length() - 1
+            p ^= low
+            if use_wm and compiled.pick_mask >> s & 1 and compiled.pick_blocked(cells, s):
+                continue
+            occ_s = occ ^ low
+            dsts = accessible_mask(lay, occ_s) & ~occ & ~low
+            k = cells[s]
+            adm_k = admit[k]
+            s_mis = 1 if misplaced & low else 0
+            mis_wo = misplaced & ~low
+            while dsts:
+                lowd = dsts & -dsts
+                d = lowd.bit_length() - 1
+                dsts ^= lowd
+                if use_wm and compiled.place_mask >> d & 1 and compiled.place_blocked(cells, s, d):
+                    continue
+                d_ok = adm_k & lowd
+                m1 = m - s_mis + (0 if d_ok else 1)
+                child = bytearray(cells)
+                child[d] = k
+                child[s] = _EMPTY_B
+                if m1 == 0:
+                    out.append((s, d, bytes(child), 0, 0))
+                    continue
+                occ_c = occ_s | lowd
+                a0, a1 = access_levels(lay, occ_c)
+                a1p = accessible_mask(lay, occ_c & ~a0)
+                mis_c = mis_wo if d_ok else mis_wo | lowd
+                guide = m1 + (mis_c & ~a0).bit_count() + (mis_c & ~a1).bit_count() + (mis_c & ~a1p).bit_count()
+                empty_c = real & ~occ_c
+                for t, mt in mis_t.items():
+                    if t == k:
+                        mt = (mt & ~low) | (0 if d_ok else lowd)
+                    if mt:
+                        e = empty_c & admit[t]
+                        if not e & a0:
+                            guide += 1 if (e & a1 or not e) else 2
+                out.append((s, d, bytes(child), m1, guide))
+        self.evaluated += len(out)
+        return m, out
+
+
+def _plan_moves(start: TaskState, pairs: list[tuple[int, int]]) -> tuple[TaskMove, ...]:
+    lay = start.layout
+    moves = []
+    cells = bytearray(start.cells)
+    for s, d in pairs:
+        moves.append(TaskMove(chr(cells[s]), lay.holes[s], lay.holes[d]))  # type: ignore[arg-type]
+        cells[d], cells[s] = cells[s], _EMPTY_B
+    return tuple(moves)
+
+
+_RESTARTS = 20  #: randomised hill-climbing restarts after the first, deterministic one
+_RESTART_SHARE = 0.3  #: restarts stop after this share of the time budget
+_NOISE = 1.5  #: restarts: random value added to the guide, uniform in [0, _NOISE)
+_RESTART_BEAM = 16  #: restarts: states kept per breadth-first depth
+_RESTART_DEPTH = 5  #: restarts: deepest escape from a plateau [moves]
+
+
+class _Budget(Exception):
+    """The time or expansion budget is spent (internal control flow)."""
+
+
+def _search_fast(
+    start: TaskState,
+    wm: WeightMap,
+    *,
+    w: float,
+    t0: float,
+    timeout_s: float,
+    max_expanded: int | None,
+) -> TaskPlanResult:
+    """Enforced hill-climbing on the misplaced count, then a complete best-first search.
+
+    Stage 1 (hill-climbing): from the present state, a breadth-first search (beam of
+    :data:`_BEAM` states per depth, ordered by the guide, up to :data:`_ESCAPE_DEPTH` moves)
+    for the nearest states with fewer misplaced tubes; of those at the smallest depth, the
+    one with the smallest guide is committed. This handles the temporary placements that
+    crowded racks need. Stage 2, if stage 1 gets stuck: a complete weighted best-first
+    search (priority ``g + w * guide``) from the start, which also proves infeasibility.
+    """
+    exp = _Expander(start, wm)
+    deadline = t0 + timeout_s
+    budget = max_expanded if max_expanded is not None else -1
+    lb = start.misplaced()
+    if lb == 0:
+        return TaskPlanResult(TaskStatus.SOLVED, "", (), 0, 0, True, 0, time.monotonic() - t0)
+    counts = {"expanded": 0, "best": lb}
+
+    def tick() -> None:
+        counts["expanded"] += 1
+        if budget >= 0 and counts["expanded"] > budget:
+            raise _Budget
+        if counts["expanded"] % 16 == 0 and time.monotonic() > deadline:
+            raise _Budget
+
+    def budget_result() -> TaskPlanResult:
+        if budget >= 0 and counts["expanded"] > budget:
+            what = f"{max_expanded} expanded states"
+        else:
+            what = f"{timeout_s:g} s ({counts['expanded']} states expanded)"
+        return TaskPlanResult(
+            TaskStatus.TIMEOUT,
+            f"no plan within {what}; the best state reached leaves {counts['best']} of {lb} tubes misplaced",
+            (), 0, lb, False, min(counts["expanded"], budget) if budget >= 0 else counts["expanded"],
+            time.monotonic() - t0,
+        )
+
+    # admissible bound of the start: one more than lb when no misplaced tube can go home now
+    _, kids = exp.children(start.cells)
+    bound = lb if any(m1 < lb for _, _, _, m1, _ in kids) else lb + 1
+    best: list[tuple[int, int]] | None = None
+    try:
+        best, _ = _hill_climb(start, exp, tick, counts)
+        # randomised restarts: keep the shortest plan; stop early once the bound is met
+        attempt = 0
+        restart_until = t0 + _RESTART_SHARE * timeout_s
+        while (best is None or len(best) > bound) and attempt < _RESTARTS and time.monotonic() < restart_until:
+            attempt += 1
+            plan, _ = _hill_climb(
+                start, exp, tick, counts, rng=random.Random(attempt), noise=_NOISE,
+                beam=_RESTART_BEAM, max_depth=_RESTART_DEPTH,
+                max_moves=None if best is None else len(best) - 1,
+            )
+            if plan is not None and (best is None or len(plan) < len(best)):
+                best = plan
+    except _Budget:
+        if best is None:
+            return budget_result()
+    pairs = best
+    try:
+        if pairs is None:
+            pairs = _best_first(start, exp, w, tick, counts)
+    except _Budget:
+        return budget_result()
+    elapsed = time.monotonic() - t0
+    if pairs is None:
+        why = "no sequence of legal moves reaches the goal"
+        if exp.use_wm:
+            why += f" while avoiding the {len(wm)} recorded failures"
+        return TaskPlanResult(
+            TaskStatus.INFEASIBLE, f"{why} ({counts['expanded']} states explored)", (), 0, lb, False,
+            counts["expanded"], elapsed,
+        )
+    moves = _plan_moves(start, pairs)
+    proved = len(moves) <= bound
+    return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, proved, counts["expanded"], elapsed)
+
+
+def _hill_climb(  # type: ignore[no-untyped-def]
+    start: TaskState,
+    exp: _Expander,
+    tick: Any,
+    counts: dict[str, int],
+    *,
+    rng: random.Random | None = None,
+    noise: float = 0.0,
+    beam: int = 24,
+    max_depth: int = 4,
+    max_moves: int | None = None,
+):
+    """Stage 1 of :func:`_search_fast`: returns (plan as (src, dst) pairs or None, root has a direct move).
+
+    With ``rng``, a uniform random value in ``[0, noise)`` is added to the guide of every
+    state it ranks (randomised restarts); ``max_moves`` abandons plans growing longer.
+    """
+    cells = start.cells
+    m = start.misplaced()
+    committed = {cells}
+    plan: list[tuple[int, int]] = []
+    root_direct: bool | None = None
+    rand = rng.random if rng is not None else None
+    while m > 0:
+        frontier: list[tuple[bytes, tuple[tuple[int, int], ...]]] = [(cells, ())]
+        local = {cells}
+        chosen = None
+        for _depth in range(max_depth):
+            better = []
+            rest = []
+            for fcells, seq in frontier:
+                tick()
+                _, kids = exp.children(fcells)
+                for s, d, child, m1, guide in kids:
+                    if child in local or child in committed:
+                        continue
+                    local.add(child)
+                    key = guide + noise * rand() if rand is not None else guide
+                    if m1 < m:
+                        better.append((key, m1, child, seq + ((s, d),), guide))
+                    else:
+                        rest.append((key, m1, child, seq + ((s, d),), guide))
+            if root_direct is None:
+                root_direct = bool(better)
+            if better:
+                chosen = min(better, key=lambda e: (e[0], e[1]))
+                break
+            rest.sort(key=lambda e: (e[0], e[1]))
+            frontier = [(e[2], e[3]) for e in rest[:beam]]
+            if not frontier:
+                break
+        if chosen is None:
+            return None, bool(root_direct)
+        _, m, cells, seq, _ = chosen
+        committed.add(cells)
+        plan.extend(seq)
+        if max_moves is not None and len(plan) >= max_moves:
+            return None, bool(root_direct)
+        if m < counts["best"]:
+            counts["best"] = m
+    return plan, bool(root_direct)
+
+
+def _best_first(start: TaskState, exp: _Expander, w: float, tick: Any, counts: dict[str, int]):  # type: ignore[no-untyped-def]
+    """Stage 2 of :func:`_search_fast`: complete weighted best-first search; None if the space is exhausted."""
+    heappush, heappop = heapq.heappush, heapq.heappop
+    parent_of: list[int] = [-1]
+    move_of: list[tuple[int, int]] = [(-1, -1)]
+    g_of: list[int] = [0]
+    cells_of: list[bytes] = [start.cells]
+    seen: dict[bytes, int] = {start.cells: 0}
+    heap: list[tuple[float, int, int, int]] = [(0.0, start.misplaced(), 0, 0)]
+    counter = 0
+    while heap:
+        _, m, _, node = heappop(heap)
+        tick()
+        if m < counts["best"]:
+            counts["best"] = m
+        g1 = g_of[node] + 1
+        _, kids = exp.children(cells_of[node])
+        for s, d, child, m1, guide in kids:
+            if child in seen:
+                continue
+            idx = len(cells_of)
+            seen[child] = idx
+            cells_of.append(child)
+            parent_of.append(node)
+            move_of.append((s, d))
+            g_of.append(g1)
+            if m1 == 0:
+                pairs = []
+                n = idx
+                while parent_of[n] >= 0:
+                    pairs.append(move_of[n])
+                    n = parent_of[n]
+                pairs.reverse()
+                return pairs
+            counter += 1
+            heappush(heap, (g1 + w * guide, m1, -counter, idx))
+    return None
