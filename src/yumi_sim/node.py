@@ -34,7 +34,13 @@ from tube_common.errors import ConfigError, TubeError
 from yumi_sim.cell import RealtimeMonitor, SimCell, run_realtime
 from yumi_sim.robot_config import load_robot_config
 from yumi_sim.scene import Scene, default_scene_path, load_scene
-from yumi_sim.world import JOINT_STATE_NAMES, SimConfig, SimWorld, load_sim_config
+from yumi_sim.sim_config import SimConfig, load_sim_config
+from tube_common.robot import ARM_JOINT_NAMES, FINGER_JOINT_NAMES
+from tube_common.plan import Arm
+
+#: /joint_states names (= yumi_sim.world.JOINT_STATE_NAMES; pybullet is imported only once the input is valid).
+JOINT_STATE_NAMES = (ARM_JOINT_NAMES[Arm.LEFT] + ARM_JOINT_NAMES[Arm.RIGHT]
+                     + FINGER_JOINT_NAMES[Arm.LEFT] + FINGER_JOINT_NAMES[Arm.RIGHT])
 
 __all__ = ["main", "load_component_factories"]
 
@@ -45,7 +51,7 @@ MARKER_TOPIC = "/yumi_sim/markers"
 MARKER_RATE_HZ = 5.0
 
 
-def load_component_factories(path: Path | None = None) -> list[Callable[[SimWorld], Any]]:
+def load_component_factories(path: Path | None = None) -> list[Callable[[Any], Any]]:
     """The component factories listed under ``components`` in ``config/sim.yaml``.
 
     Each entry is ``"package.module:function"``; the function is called as ``function(world)``
@@ -144,7 +150,7 @@ class _JointStatePublisher(threading.Thread):
 class _MarkerPublisher(threading.Thread):
     """Publishes the table, racks and tubes from the physics on ``/yumi_sim/markers`` at a few Hz."""
 
-    def __init__(self, cell: SimCell, world: SimWorld, rate_hz: float, stop: threading.Event) -> None:
+    def __init__(self, cell: SimCell, world: Any, rate_hz: float, stop: threading.Event) -> None:
         super().__init__(name="markers", daemon=True)
         self._cell, self._world, self._period, self._stop_event = cell, world, 1.0 / rate_hz, stop
 
@@ -212,6 +218,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     rospy.init_node(NODE_NAME, disable_signals=True)
     rospy.set_param("/robot_description", urdf_text)
+
+    from yumi_sim.world import SimWorld
 
     try:
         world = SimWorld(scene, gui=args.gui, time_step_s=cfg.time_step_s, config=cfg)

@@ -14,7 +14,7 @@ from yumi_sim.robot_config import load_robot_config
 from yumi_sim.scene import load_scene, parse_scene
 from yumi_sim.world import JOINT_STATE_NAMES, SimWorld
 
-from kin import solve_tcp_down
+from sim_kin import solve_tcp_down
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,164 @@
+"""SimCell and the real-time loop, with a fake world and a fake clock (no timing thresholds)."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from tube_common.errors import StateError, TubeError
+from yumi_sim.cell import RealtimeMonitor, SimCell, run_realtime
+
+
+class FakeWorld:
+    """Counts steps; optional cost per step advances the fake clock."""
+
+    def __init__(self, clock=None, cost_s=0.0, time_step_s=0.004):
+        self.time_step_s = time_step_s
+        self.steps = 0
+        self.closed = False
+        self.clock = clock
+        self.cost_s = cost_s
+        self.log = []
+
+    @property
+    def sim_time_s(self):
+        return self.steps * self.time_step_s
+
+    def step(self, n=1):
+        self.steps += n
+        self.log.append("step")
+        if self.clock is not None:
+            self.clock.t += self.cost_s
+
+    def joint_state(self):
+        v = np.full(18, float(self.steps))
+        return v.copy(), v.copy(), v.copy()
+
+    def close(self):
+        self.closed = True
+        self.log.append("world.close")
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 100.0
+        self.sleeps = []
+
+    def __call__(self):
+        return self.t
+
+    def sleep(self, dt):
+        assert dt > 0
+        self.sleeps.append(dt)
+        self.t += dt
+
+
+class Recorder:
+    def __init__(self, name, log):
+        self.name, self.log, self.times = name, log, []
+
+    def tick(self, sim_time_s):
+        self.times.append(sim_time_s)
+        self.log.append(self.name)
+
+    def close(self):
+        self.log.append(f"{self.name}.close")
+
+
+def test_components_tick_in_order_before_the_physics_step():
+    world = FakeWorld()
+    a, b = Recorder("a", world.log), Recorder("b", world.log)
+    cell = SimCell(world, [a, b])
+    cell.tick()
+    cell.tick()
+    assert world.log == ["a", "b", "step", "a", "b", "step"]
+    assert a.times == pytest.approx([0.0, 0.004])  # each sees the time at the start of its tick
+    snap = cell.joint_snapshot()
+    assert snap.sim_time_s == pytest.approx(0.008) and snap.position[0] == 2.0
+    with pytest.raises(ValueError):
+        snap.position[0] = 5.0  # read-only: shared between threads
+    cell.close()
+    assert world.log[-3:] == ["b.close", "a.close", "world.close"]
+    cell.close()  # idempotent
+    with pytest.raises(StateError):
+        cell.tick()
+
+
+def test_a_fast_loop_keeps_absolute_deadlines_without_drift():
+    clock = FakeClock()
+    world = FakeWorld(clock, cost_s=0.001)
+    stats = run_realtime(SimCell(world), 250.0, max_ticks=1000, clock=clock, sleep=clock.sleep)
+    assert world.steps == 1000
+    # tick k started at t0 + k * 4 ms exactly: the last one at 999 * 4 ms, plus its 1 ms of work
+    assert clock.t - 100.0 == pytest.approx(999 * 0.004 + 0.001, abs=1e-9)
+    assert stats.late_ticks == 0 and stats.resyncs == 0
+    assert stats.rtf == pytest.approx(1000 * 0.004 / (999 * 0.004 + 0.001), rel=1e-9)
+    assert stats.mean_tick_s == pytest.approx(0.001)
+
+
+def test_a_short_stall_is_caught_up_back_to_back():
+    clock = FakeClock()
+    world = FakeWorld(clock, cost_s=0.001)
+    stalled = {"done": False}
+    original = world.step
+
+    def step_with_one_stall(n=1):
+        original(n)
+        if world.steps == 10 and not stalled["done"]:
+            stalled["done"] = True
+            clock.t += 0.02  # 20 ms hiccup: five ticks behind, less than max_catch_up_s
+    world.step = step_with_one_stall
+    stats = run_realtime(SimCell(world), 250.0, max_ticks=100, clock=clock, sleep=clock.sleep, max_catch_up_s=0.1)
+    assert stats.resyncs == 0 and stats.dropped_s == 0.0
+    assert stats.late_ticks >= 4  # the ticks after the stall ran late, back to back
+    assert clock.t - 100.0 == pytest.approx(99 * 0.004 + 0.001, abs=1e-9)  # and caught up: no drift
+
+
+def test_a_long_stall_resynchronises_and_counts_the_lost_time():
+    clock = FakeClock()
+    world = FakeWorld(clock, cost_s=0.001)
+    original = world.step
+
+    def step_with_stall(n=1):
+        original(n)
+        if world.steps == 10:
+            clock.t += 0.5
+    world.step = step_with_stall
+    stats = run_realtime(SimCell(world), 250.0, max_ticks=50, clock=clock, sleep=clock.sleep, max_catch_up_s=0.1)
+    assert stats.resyncs == 1
+    assert stats.dropped_s == pytest.approx(0.5, abs=0.005)
+    assert stats.rtf < 0.5  # 0.2 s simulated in about 0.7 s
+
+
+def test_stop_event_and_monitor():
+    world = FakeWorld()
+    stop = threading.Event()
+    monitor = RealtimeMonitor()
+    seen = []
+
+    class Stopper:
+        def tick(self, t):
+            seen.append(t)
+            if len(seen) == 25:
+                stop.set()
+
+        def close(self):
+            pass
+
+    stats = run_realtime(SimCell(world, [Stopper()]), 1000.0, stop, monitor=monitor)
+    assert stats.ticks == 25 == monitor.stats().ticks
+
+
+def test_misuse_raises():
+    with pytest.raises(TubeError, match="never returns"):
+        run_realtime(SimCell(FakeWorld()), 250.0)
+    with pytest.raises(TubeError, match="positive"):
+        run_realtime(SimCell(FakeWorld()), 0.0, max_ticks=1)
+
+
+def test_node_publishes_the_world_joint_names():
+    from yumi_sim import node, world
+
+    assert node.JOINT_STATE_NAMES == world.JOINT_STATE_NAMES
