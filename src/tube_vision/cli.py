@@ -7,8 +7,8 @@ Commands::
     tube-vision eval --data runs/vision/heldout.npz [--model models/tube_classifier.pt]
     tube-vision scan [--scene config/scenes/default.yaml | --cloud scan.npz] [--save scan.npz] [--goal main]
 
-Exit codes: 0 success, 1 recognition or evaluation did not succeed, 2 bad input or configuration
-(one line on stderr, never a traceback).
+Exit codes: 0 success, 1 recognition failed (no rack, several racks, poor fit) or the evaluation
+is below ``--min-accuracy``, 2 bad input or configuration (one line on stderr, never a traceback).
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def _cmd_scan(args: argparse.Namespace) -> int:
     from tube_vision.classifier import load_classifier
-    from tube_vision.recognise import goal_from_recognition, recognise
+    from tube_vision.recognise import RecognitionStatus, goal_from_recognition, recognise
     from yumi_sim.phoxi import load_scan, save_scan
 
     cfg, sensor = _configs(args)
@@ -120,7 +120,7 @@ def _cmd_scan(args: argparse.Namespace) -> int:
     rec = recognise(scan.points_sensor, scan.T_world_sensor, cfg, model)
     if not rec.ok:
         print(f"tube-vision: {rec.status.value}: {rec.reason}", file=sys.stderr)
-        return 1
+        return 2 if rec.status is RecognitionStatus.BAD_INPUT else 1
     if rec.reason:
         print(f"# {rec.reason}", file=sys.stderr)
     if args.goal:
