@@ -45,7 +45,12 @@ node:
   rtf_log_period_s: 10.0      # [s] how often the node logs the real-time factor
   max_catch_up_s: 0.1         # [s] a real-time loop further behind than this resynchronises
 
-# Components ticked inside the cell before each physics step, in this order: "module:function",
-# called as function(world) and returning an object with tick(sim_time_s) and close()
-# (the EGM controller emulation, the CAN gripper bridge, the PhoXi, ...).
+# Components ticked inside the cell before each physics step, in this order (see
+# yumi_sim/components.py): the EGM controller emulation, the CAN gripper bridge, the PhoXi, the
+# fault injector... Each entry:
+#   - name: egm_left
+#     factory: yumi_sim.egm_controller:make_component   # factory(ctx) -> object with tick(sim_time_s), close()
+#     ros: yumi_sim.egm_controller:attach_ros           # optional, attach(ctx, component) once ROS is up
+#     params: {arm: left}                               # optional, ctx.params
+# A factory sees the components listed before it in ctx.components (by name).
 components: []

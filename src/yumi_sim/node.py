@@ -4,7 +4,8 @@ Validates the scene and configuration first (a bad one: one line on stderr, exit
 started), then builds the pybullet world, sets ``/robot_description``, and runs:
 
 - the physics in real time at ``1 / time_step_s`` (250 Hz) in the main thread
-  (:func:`yumi_sim.cell.run_realtime`), with the components listed in ``config/sim.yaml``;
+  (:func:`yumi_sim.cell.run_realtime`), with the components listed in ``config/sim.yaml``
+  (:mod:`yumi_sim.components`: built in order, then their optional ROS adapters attached);
 - ``/joint_states`` (``sensor_msgs/JointState``: 14 arm joints and 4 finger joints) at
   ``node.joint_states_rate_hz`` from its own thread, from the cell's latest snapshot (it
   never waits for physics);
@@ -21,7 +22,6 @@ SIGINT or SIGTERM stop it cleanly (exit 0).
 from __future__ import annotations
 
 import argparse
-import importlib
 import signal
 import sys
 import threading
@@ -29,9 +29,9 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from tube_common.config import config_dir, load_yaml
-from tube_common.errors import ConfigError, TubeError
+from tube_common.errors import TubeError
 from yumi_sim.cell import RealtimeMonitor, SimCell, run_realtime
+from yumi_sim.components import ComponentSpec, build_components, load_component_specs
 from yumi_sim.robot_config import load_robot_config
 from yumi_sim.scene import Scene, default_scene_path, load_scene
 from yumi_sim.sim_config import SimConfig, load_sim_config
@@ -42,45 +42,13 @@ from tube_common.plan import Arm
 JOINT_STATE_NAMES = (ARM_JOINT_NAMES[Arm.LEFT] + ARM_JOINT_NAMES[Arm.RIGHT]
                      + FINGER_JOINT_NAMES[Arm.LEFT] + FINGER_JOINT_NAMES[Arm.RIGHT])
 
-__all__ = ["main", "load_component_factories"]
+__all__ = ["main"]
 
 NODE_NAME = "yumi_sim"
 GROUND_TRUTH_SERVICE = "/yumi_sim/get_ground_truth"
 RTF_TOPIC = "/yumi_sim/real_time_factor"
 MARKER_TOPIC = "/yumi_sim/markers"
 MARKER_RATE_HZ = 5.0
-
-
-def load_component_factories(path: Path | None = None) -> list[Callable[[Any], Any]]:
-    """The component factories listed under ``components`` in ``config/sim.yaml``.
-
-    Each entry is ``"package.module:function"``; the function is called as ``function(world)``
-    and returns a component (``tick(sim_time_s)``, ``close()``).
-
-    Raises:
-        ConfigError: a malformed entry, or a module or function that cannot be imported.
-    """
-    raw = load_yaml(path if path is not None else config_dir() / "sim.yaml")
-    entries = raw.get("components") if isinstance(raw, dict) else None
-    if entries is None:
-        return []
-    if not isinstance(entries, list):
-        raise ConfigError("sim.components", "expected a list of 'module:function' strings")
-    out = []
-    for i, entry in enumerate(entries):
-        key = f"sim.components[{i}]"
-        if not isinstance(entry, str) or entry.count(":") != 1:
-            raise ConfigError(key, f"expected 'module:function', got {entry!r}")
-        module_name, func_name = entry.split(":")
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError as exc:
-            raise ConfigError(key, f"cannot import {module_name}: {exc}") from None
-        func = getattr(module, func_name, None)
-        if not callable(func):
-            raise ConfigError(key, f"{module_name} has no function {func_name}")
-        out.append(func)
-    return out
 
 
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -188,20 +156,20 @@ class _MarkerPublisher(threading.Thread):
                 break
 
 
-def _validate(args: argparse.Namespace) -> tuple[Scene, SimConfig, str, list]:
+def _validate(args: argparse.Namespace) -> tuple[Scene, SimConfig, str, list[ComponentSpec]]:
     scene = load_scene(args.scene if args.scene is not None else default_scene_path())
     cfg = load_sim_config()
     robot = load_robot_config()
     urdf_text = robot.urdf_path.read_text(encoding="utf-8")
-    factories = load_component_factories()
-    return scene, cfg, urdf_text, factories
+    specs = load_component_specs()
+    return scene, cfg, urdf_text, specs
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the simulator node; returns the exit code (0 clean stop, 1 runtime failure, 2 bad input)."""
     args = _parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        scene, cfg, urdf_text, factories = _validate(args)
+        scene, cfg, urdf_text, specs = _validate(args)
     except TubeError as exc:
         print(f"yumi-sim: {exc}", file=sys.stderr)
         return 2
@@ -227,18 +195,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"yumi-sim: {exc}", file=sys.stderr)
         rospy.signal_shutdown("world failed")
         return 1
-    components = []
     try:
-        for factory in factories:
-            components.append(factory(world))
+        built = build_components(specs, world)
     except TubeError as exc:
-        for c in components:
-            c.close()
         world.close()
         print(f"yumi-sim: {exc}", file=sys.stderr)
         rospy.signal_shutdown("component failed")
         return 1
-    cell = SimCell(world, components)
+    cell = SimCell(world, [component for component, _ in built.values()])
+    try:
+        for spec in specs:
+            component, ctx = built[spec.name]
+            ctx.cell = cell
+            if spec.ros is not None:
+                spec.ros(ctx, component)
+    except TubeError as exc:
+        cell.close()
+        print(f"yumi-sim: {exc}", file=sys.stderr)
+        rospy.signal_shutdown("component failed")
+        return 1
 
     def ground_truth(_req: Any) -> Any:
         with cell.lock:
