@@ -228,7 +228,9 @@ class WeightMap:
 
 
 def _entries(d: Mapping[str, Any], key: str) -> Iterable[Any]:
-    value = d.get(key) or []
+    value = d.get(key)
+    if value is None:
+        return []
     if not isinstance(value, list):
         raise StateError(f"weight map {key}: expected a list, got {type(value).__name__}")
     return value
