@@ -9,8 +9,11 @@ loop:
   switch_interval_s: 0.0005     # sys.setswitchinterval while the loop thread runs (default 0.005)
   command_queue: 16             # bounded hand-over queue from the caller threads to the loop
   latency_samples: 65536        # ring buffer of reply latencies kept for statistics
+  realtime_priority: 40         # SCHED_FIFO priority of the loop thread [1..99]; 0: normal scheduling
+                                # (needs root or CAP_SYS_NICE; without it the loop runs normally)
 faults:
-  egm_timeout_s: 0.05           # no EgmRobot for this long -> egm_timeout
+  egm_timeout_s: 0.1            # no EgmRobot for this long -> egm_timeout (ABB drivers wait 50 ms;
+                                # 100 ms tolerates a simulator that is not real-time on a loaded machine)
   stale_reads: 5                # this many consecutive EgmRobot with a non-increasing seqno -> egm_stale
   tracking_tolerance_rad: 0.05  # feedback farther than this from every recent reference -> tracking_error
   tracking_lag_cycles: 8        # how many recent references count as "recent"

@@ -124,6 +124,7 @@ class LoopConfig:
     switch_interval_s: float
     command_queue: int
     latency_samples: int
+    realtime_priority: int = 0
 
 
 @dataclass(frozen=True)
@@ -176,6 +177,7 @@ def parse_executive_config(raw: Any, where: str = "executive") -> ExecutiveConfi
         switch_interval_s=require_number(lp, "switch_interval_s", lw, minimum=1e-5, maximum=0.1),
         command_queue=int(require_number(lp, "command_queue", lw, minimum=1, maximum=1024, integer=True)),
         latency_samples=int(require_number(lp, "latency_samples", lw, minimum=16, integer=True)),
+        realtime_priority=int(require_number(lp, "realtime_priority", lw, minimum=0, maximum=99, integer=True)),
     )
     f, fw = _table(raw, "faults", where), f"{where}.faults"
     faults = FaultConfig(

@@ -100,6 +100,7 @@ class StepRecord:
         duration_s: wall time from start to done (settled) [s].
         optimal_s: TOPP-RA's time-optimal duration of a joint path [s] (nan for gripper steps).
         timing_s: time spent computing the TOPP-RA parameterisation [s] (nan for gripper steps).
+        streamed_s: duration of the streamed, jerk-limited reference [s] (nan for gripper steps).
     """
 
     name: str
@@ -108,6 +109,7 @@ class StepRecord:
     duration_s: float
     optimal_s: float = float("nan")
     timing_s: float = float("nan")
+    streamed_s: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -219,8 +221,8 @@ class MoveExecutor:
             t0 = self.clock()
             try:
                 if isinstance(step, JointPathStep):
-                    optimal, timing = self._joint_step(step)
-                    records.append(StepRecord(step.name, "joint_path", True, self.clock() - t0, optimal, timing))
+                    optimal, timing, streamed = self._joint_step(step)
+                    records.append(StepRecord(step.name, "joint_path", True, self.clock() - t0, optimal, timing, streamed))
                 else:
                     self._gripper_step(step)
                     records.append(StepRecord(step.name, "gripper", True, self.clock() - t0))
@@ -269,7 +271,7 @@ class MoveExecutor:
         faults = self.loop.snapshot(arm).faults
         return faults[0] if faults else None
 
-    def _joint_step(self, step: JointPathStep) -> tuple[float, float]:
+    def _joint_step(self, step: JointPathStep) -> tuple[float, float, float]:
         arm = step.arm
         snap = self._check_arm_ready(arm)
         wp = np.array(step.waypoints_rad, dtype=float)
@@ -310,7 +312,7 @@ class MoveExecutor:
                 raise _Failure(f"step {step.name}: not done {now - deadline + planned_s:.2f} s after a {planned_s:.2f} s plan")
             self.sleep(self._poll_s)
         self._settle(step, arm, wp[-1])
-        return result.trajectory.duration_s, result.compute_time_s
+        return result.trajectory.duration_s, result.compute_time_s, planned_s
 
     def _settle(self, step: JointPathStep, arm: Arm, goal: np.ndarray) -> None:
         ex = self.config.execution

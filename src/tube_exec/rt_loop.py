@@ -18,6 +18,7 @@ Use :meth:`RtLoop.poll_once` to drive it step by step (tests, lock-step with a s
 from __future__ import annotations
 
 import collections
+import os
 import queue
 import select
 import sys
@@ -150,6 +151,7 @@ class RtLoop:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.ticks = 0
+        self.realtime = False
 
     # -- slow path API (any thread) ---------------------------------------------------------
     def _submit(self, cmd: tuple) -> None:
@@ -249,6 +251,13 @@ class RtLoop:
             a.streamer.stop()
         a.pending_start = None
         self._events[a.arm].append(LoopEvent("fault", a.arm, a.token, fault, str(fault)))
+        self._publish(a)
+
+    def _publish(self, a: _Arm) -> None:
+        """Make the arm's state visible to the slow path (a subclass may publish elsewhere)."""
+        with self._lock:
+            a.snap_fb[:] = a.feedback
+            a.snap_ref[:] = a.streamer.q_ref_rad
 
     def _apply_commands(self, now: float) -> None:
         while True:
@@ -274,6 +283,7 @@ class RtLoop:
                 if a.have_feedback:
                     a.streamer.reset(a.feedback)
                 a.hist_n = 0
+                self._publish(a)
             elif kind == "gripper":
                 f = self.monitor.check_gripper(arm, object_expected=cmd[2], object_held=cmd[3], object_lost=cmd[4],
                                                fault=cmd[5], fault_code=cmd[6], now_s=now, cause=cmd[7])
@@ -329,9 +339,7 @@ class RtLoop:
         a.history[a.hist_i] = s.q_ref_rad
         a.hist_i = (a.hist_i + 1) % a.history.shape[0]
         a.hist_n += 1
-        with self._lock:
-            a.snap_fb[:] = a.feedback
-            a.snap_ref[:] = s.q_ref_rad
+        self._publish(a)
         i = self.latency_count % self.latency_s.size
         self.latency_s[i] = self.clock() - t_rx
         self.reply_latency_s[i] = time.time() - a.channel.rx_kernel_time_s
@@ -363,8 +371,21 @@ class RtLoop:
                 self._on_fault(a, f)
         return n
 
+    def _go_realtime(self) -> None:
+        prio = self.config.loop.realtime_priority
+        self.realtime = False
+        if prio <= 0 or not hasattr(os, "sched_setscheduler"):
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # this thread only
+            self.realtime = True
+        except (PermissionError, OSError):
+            self.realtime = False  # no privilege: normal scheduling (see docs/executive.md)
+
     def run(self, stop: threading.Event, wait_s: float = 0.05) -> None:
-        """Serve until ``stop`` is set (the body of :meth:`start`'s thread)."""
+        """Serve until ``stop`` is set (the body of :meth:`start`'s thread); the calling thread
+        takes the configured SCHED_FIFO priority when it may (:attr:`realtime` tells)."""
+        self._go_realtime()
         while not stop.is_set():
             self.poll_once(wait_s)
 

@@ -108,9 +108,11 @@ def time_parameterize(
         dt_s: sample period of the result [s] (the EGM cycle, 0.004).
         velocity_scale: fraction of the velocity limits to use, in (0, 1].
         acceleration_scale: fraction of the acceleration limits to use, in (0, 1].
-        jerk_limited: smooth the time-optimal samples with a moving average whose length
-            bounds the jerk by the arm's jerk limits (``duration_s`` stays TOPP-RA's optimum;
-            the samples run longer by the averaging window).
+        jerk_limited: make the samples respect the arm's jerk limits too: a straight segment
+            (2 waypoints) becomes ruckig's time-optimal jerk-limited motion along it; a longer
+            path gets TOPP-RA's timing smoothed by a moving average whose length bounds the
+            jerk. ``duration_s`` stays TOPP-RA's (jerk-unlimited) optimum; the samples run
+            longer by what the jerk limit costs.
 
     Returns:
         A :class:`TimingResult`; never None, never raises for a bad path.
@@ -172,9 +174,48 @@ def time_parameterize(
     if not np.all([limits.contains(row, 1e-6) for row in q]):
         return _fail(TimingStatus.INVALID_PATH, "the spline through the waypoints leaves the position limits", t0)
     if jerk_limited:
-        q, dq, ddq = _box_smooth(q, dq, ddq, _box_length(ddq, limits, dt_s))
+        line = _straight_line(wp[0], wp[-1], limits, v, a, dt_s) if wp.shape[0] == 2 else None
+        if line is not None:
+            q, dq, ddq = line
+        else:
+            q, dq, ddq = _box_smooth(q, dq, ddq, _box_length(ddq, limits, dt_s))
     result = TimedTrajectory(dt_s, duration, _ro(q), _ro(dq), _ro(ddq))
     return TimingResult(TimingStatus.OK, "", result, time.perf_counter() - t0)
+
+
+def _straight_line(q0, q1, limits: ArmLimits, v, a, dt_s: float):
+    """Time-optimal jerk-limited rest-to-rest motion along the straight joint-space segment
+    q0 -> q1: ruckig with phase synchronisation (every joint on the same profile shape, so the
+    path stays on the line). None if ruckig cannot synchronise the phases."""
+    from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+
+    inp = InputParameter(7)
+    inp.current_position = list(q0)
+    inp.target_position = list(q1)
+    inp.max_velocity = list(v)
+    inp.max_acceleration = list(a)
+    inp.max_jerk = list(limits.jerk_rad_s3)
+    inp.synchronization = Synchronization.Phase
+    traj = Trajectory(7)
+    try:
+        res = Ruckig(7).calculate(inp, traj)
+    except Exception:
+        return None
+    if res not in (Result.Working, Result.Finished):
+        return None
+    n = int(np.ceil(traj.duration / dt_s - 1e-9)) + 1
+    q = np.empty((n, 7))
+    dq = np.empty((n, 7))
+    ddq = np.empty((n, 7))
+    for k in range(n):
+        p_, v_, a_ = traj.at_time(min(k * dt_s, traj.duration))
+        q[k], dq[k], ddq[k] = p_, v_, a_
+    # on the line: project out ruckig's rounding
+    d = np.asarray(q1) - np.asarray(q0)
+    s_ = np.clip((q - q0) @ d / float(d @ d), 0.0, 1.0)
+    q = q0 + s_[:, None] * d
+    q[-1], dq[-1], ddq[-1] = q1, 0.0, 0.0
+    return q, dq, ddq
 
 
 def _box_length(ddq: np.ndarray, limits: ArmLimits, dt_s: float) -> int:

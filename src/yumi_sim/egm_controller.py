@@ -95,7 +95,7 @@ class EgmControllerEmulator:
         epoch_s: wall time that sim time 0 maps to in ``feedBack.time`` [s] (default: now).
 
     Attributes:
-        stale_cycles: session cycles without a fresh reference.
+        stale_cycles: session cycles without a fresh reference, once the sensor has answered.
         cycles: EgmRobot messages produced in this session.
         bad_datagrams: datagrams that did not decode as EgmSensor.
         foreign_datagrams: datagrams from another address (ignored).
@@ -299,7 +299,7 @@ class EgmControllerEmulator:
                 self._last_ref_time_s = sim_time_s
                 ff = self._sensor.dq_rad_s.copy() if self._sensor.has_speed and np.all(np.isfinite(self._sensor.dq_rad_s)) else None
                 self.world.set_arm_target_rad(self.arm, self._ref.copy(), ff)
-            elif self.cycles > 0:
+            elif self._got_any:  # the sensor is streaming, but nothing fresh this cycle
                 self.stale_cycles += 1
             cause = self._supervise(q, dq)
             if cause:

@@ -117,3 +117,21 @@ def test_stop_brings_the_reference_to_rest_within_limits():
     ddq = np.diff(dq, axis=0) / 0.004
     assert np.all(np.abs(ddq) <= LIMITS.acceleration_rad_s2 * 1.02)
     assert len(q) < 1000
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_straight_segment_is_jerk_limited_and_stays_on_the_line(seed):
+    wp = _path(seed, 2, reach=0.6)
+    t = time_parameterize(wp, LIMITS).trajectory
+    d = wp[1] - wp[0]
+    s = (t.q_rad - wp[0]) @ d / (d @ d)
+    np.testing.assert_allclose(t.q_rad, wp[0] + s[:, None] * d, atol=1e-9)  # on the segment
+    assert np.all(np.diff(s) >= -1e-12)  # never backwards
+    dq = np.diff(t.q_rad, axis=0) / 0.004
+    ddq = np.diff(dq, axis=0) / 0.004
+    jerk = np.diff(ddq, axis=0) / 0.004
+    assert np.all(np.abs(dq) <= LIMITS.velocity_rad_s * 1.001)
+    assert np.all(np.abs(ddq) <= LIMITS.acceleration_rad_s2 * 1.01)
+    assert np.all(np.abs(jerk) <= LIMITS.jerk_rad_s3 * 1.05)
+    assert (t.n_samples - 1) * 0.004 >= t.duration_s - 0.004  # never faster than TOPP-RA's optimum
