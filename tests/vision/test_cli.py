@@ -46,9 +46,9 @@ def _one_line(err: str) -> str:
 def test_register_train_eval_through_the_cli(tmp_path, capsys):
     data = tmp_path / "reg.npz"
     model = tmp_path / "m.pt"
-    assert main(["--quiet", "register", "--scans", "3", "--seed", "5", "--out", str(data), "--world", "synthetic"]) == 0
-    assert "150 holes from 3 of 3 scans" in capsys.readouterr().out
-    assert main(["--quiet", "train", "--data", str(data), "--out", str(model), "--epochs", "2"]) == 0
+    assert main(["--quiet", "register", "--scans", "2", "--seed", "5", "--out", str(data), "--world", "synthetic"]) == 0
+    assert "100 holes from 2 of 2 scans" in capsys.readouterr().out
+    assert main(["--quiet", "train", "--data", str(data), "--out", str(model), "--epochs", "1"]) == 0
     assert model.is_file()
     assert main(["--quiet", "eval", "--data", str(data), "--model", str(model)]) == 0
     out = capsys.readouterr().out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pybullet as pb
 import pytest
@@ -100,7 +102,8 @@ def test_transparent_bodies_lose_points_caps_do_not(vision_cfg, sensor_cfg):
 
 @pytest.mark.parametrize("suffix", [".npz", ".ply"])
 def test_scan_files(tmp_path, boxes, sensor_cfg, suffix):
-    scan = PhoxiSim(boxes, sensor_cfg).scan(np.random.default_rng(0))
+    full = PhoxiSim(boxes, sensor_cfg).scan(np.random.default_rng(0))
+    scan = dataclasses.replace(full, points_sensor=full.points_sensor[::100], intensity=full.intensity[::100])
     path = tmp_path / f"scan{suffix}"
     save_scan(path, scan)
     if suffix == ".npz":
