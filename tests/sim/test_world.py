@@ -6,9 +6,11 @@ import numpy as np
 import pybullet as pb
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tube_common.config import config_dir
-from tube_common.errors import StateError, TubeError
+from tube_common.errors import SceneError, StateError, TubeError
 from tube_common.plan import Arm
 from yumi_sim.robot_config import load_robot_config
 from yumi_sim.scene import load_scene, parse_scene
@@ -222,3 +224,31 @@ def test_tcp_pose_is_the_tcp_link(world):
     xyz, quat = world.tcp_pose_world(Arm.LEFT)
     assert xyz.shape == (3,) and quat.shape == (4,)
     assert xyz[1] > 0.1  # the left arm is on the robot's left (+y)
+
+
+@settings(max_examples=8, deadline=None, derandomize=True)
+@given(
+    yaw=st.floats(-np.pi, np.pi),
+    dx=st.floats(-0.04, 0.04),
+    dy=st.floats(-0.15, 0.15),
+    cells=st.lists(st.sampled_from(".123"), min_size=50, max_size=50),
+)
+def test_ground_truth_reads_back_any_grid_at_any_pose(yaw, dx, dy, cells):
+    rows = ["".join(cells[r * 10:(r + 1) * 10]) for r in range(5)]
+    if all(set(r) == {"."} for r in rows):
+        rows[0] = "1" + rows[0][1:]
+    text = f"""
+racks:
+  - name: r
+    rack_type: rack_5x10
+    pose: {{xyz: [{0.40 + dx}, {dy}, 0.0], rpy: [0.0, 0.0, {yaw}]}}
+    state: [{", ".join(repr(r) for r in rows)}]
+tube_types: {{"1": blue_cap_16x100, "2": red_cap_13x75, "3": purple_cap_15x90}}
+"""
+    try:
+        scene = parse_scene(text, "random")
+    except SceneError:
+        return  # this pose leaves the workspace: refused, nothing to build
+    with SimWorld(scene) as world:
+        world.step(25)
+        assert world.ground_truth()["racks"][0]["state"] == tuple(rows)
