@@ -46,9 +46,10 @@ disabled_collision_pairs:
   - ["yumi_link_6_{s}", "gripper_{s}_base"]
   - ["gripper_{s}_finger_r", "gripper_{s}_finger_l"]
 
-# Where racks may stand: the region in front of the robot that both arms reach with the gripper
-# pointing straight down, at tube-grasp heights (see tests/sim/test_urdf.py). A rack whose
-# footprint leaves it is "out of reach".
+# Where racks may stand: a box in front of the robot whose every point the nearer arm reaches
+# with the gripper pointing straight down, from grasp height (z 0.08 m) to above the tubes
+# (z 0.26 m); checked by IK in tests/sim/test_robot_config.py (collisions are the planner's
+# business). A rack whose footprint leaves it is "out of reach".
 workspace_world_m:
   x: [0.25, 0.55]                    # [m]
   y: [-0.30, 0.30]                   # [m]

@@ -209,6 +209,8 @@ class SimWorld:
         self._gripper_link = {arm: self._link_index[f"gripper_{arm.suffix}_base"] for arm in Arm}
         self._tcp_link = {arm: self._link_index[f"yumi_tcp_{arm.suffix}"] for arm in Arm}
         self._all_state_idx = [self._joint_index[n] for n in JOINT_STATE_NAMES]
+        # The robot's foot stands on the table: no point computing that contact every sub-step.
+        pb.setCollisionFilterPair(rid, self.table_id, self._link_index["yumi_body"], -1, 0, physicsClientId=cid)
         for a, b in rc.disabled_collision_pairs:
             if a in self._link_index and b in self._link_index:
                 pb.setCollisionFilterPair(rid, rid, self._link_index[a], self._link_index[b], 0, physicsClientId=cid)

@@ -78,3 +78,19 @@ def test_bad_sim_values_name_their_key(path, value, key):
     with pytest.raises(ConfigError) as info:
         parse_sim_config(_set(copy.deepcopy(SIM_RAW), path, value))
     assert info.value.key == key
+
+
+def test_the_nearer_arm_reaches_every_workspace_corner_pointing_down():
+    import itertools
+
+    from sim_kin import solve_tcp_down
+    from yumi_sim.scene import load_scene
+    from yumi_sim.world import SimWorld
+
+    rc = load_robot_config()
+    seeds = {Arm.RIGHT: [[0.5, -1.0, -1.5, 0.3, 0.5, 1.0, 0.0], [-0.5, -1.2, -0.5, 0.5, 1.5, 1.0, 0.0]],
+             Arm.LEFT: [[-0.5, -1.0, 1.5, 0.3, -0.5, 1.0, 0.0], [0.5, -1.2, 0.5, 0.5, -1.5, 1.0, 0.0]]}
+    with SimWorld(load_scene(config_dir() / "scenes" / "default.yaml")) as world:
+        for x, y, z in itertools.product(rc.workspace_x_world_m, rc.workspace_y_world_m, (0.08, 0.26)):
+            arm = Arm.LEFT if y > 0 else Arm.RIGHT
+            assert any(solve_tcp_down(world, arm, [x, y, z], seed_rad=s) is not None for s in seeds[arm]), (x, y, z)
