@@ -11,13 +11,25 @@ opaque cap cylinder as link 0, so a depth sensor can tell them apart), physics f
 ``config/sim.yaml``.
 
 Racks are static bodies: they do not slide when touched; the rack-shift fault moves them with
-:meth:`SimWorld.set_rack_pose_world`. Tubes are dynamic and stand in their holes.
+:meth:`SimWorld.set_rack_pose_world`. Tubes are dynamic and stand in their holes; after the
+constructor lets them settle they sleep (cheap) until something touches them.
+
+Self-collision in the physics is between the two arms only: a link never collides with its
+own ancestors (its arm, the torso), which keeps a sub-step cheap; complete self-collision
+checking (``config/robot.yaml`` disabled pairs) is the planners' job.
 
 Grasping: pybullet friction grasps of 8-12 g tubes are not reliable, so a held tube is a
 fixed constraint to the gripper, created only when both fingers press on the same tube with at
-least ``grasp.min_finger_force_n`` each, released when the fingers open beyond the tube, or
-by :meth:`SimWorld.release_grasp` (the slip fault: the tube falls; the fingers stop touching
-that tube until they open).
+least ``grasp.min_finger_force_n`` each. While held, the fingers stand at the width where they
+met the tube and :meth:`SimWorld.finger_contact_force_n` reports the commanded force (a
+force-limited servo blocked by the tube); they do not touch it physically. The tube is
+released when the fingers are commanded open beyond that width, or by
+:meth:`SimWorld.release_grasp` (the slip fault: the tube falls, the fingers close on nothing);
+the fingers touch it again once they are clear of it.
+
+Fingers: a force-limited servo per finger (speed proportional to the error, capped at
+``fingers.max_speed_m_s``; the commanded force is the motor's limit). Arms: position control
+holding the last reference, motor torque limited to the URDF's effort limits.
 
 Frames: ``world`` as in ``config/robot.yaml`` (table top, x forward, z up). A tube's pose is
 the centre of its bottom face with z along its axis. Units: metres, radians, seconds, newtons.
