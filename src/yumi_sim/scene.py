@@ -28,7 +28,7 @@ import numpy as np
 
 from tube_common.config import RackType, TubeType, config_dir, load_rack_types, load_tube_types
 from tube_common.errors import ConfigError, ProblemFormatError, SceneError
-from tube_common.problem import EMPTY, Problem, RackProblem, parse_problem
+from tube_common.problem import EMPTY, Problem, parse_problem
 from yumi_sim.robot_config import RobotConfig, load_robot_config
 
 __all__ = [
@@ -278,10 +278,3 @@ def load_scene(path: str | Path, *, robot: RobotConfig | None = None) -> Scene:
         why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise SceneError(f"{path}: cannot read: {why}") from None
     return parse_scene(text, str(path), robot=robot)
-
-
-def scene_rack_problem(rack: SceneRack, state: tuple[str, ...]) -> RackProblem:
-    """A :class:`RackProblem` for ``rack`` with another ``state`` (e.g. ground truth), pose in ``raw``."""
-    raw = {"pose": {"xyz": [round(v, 6) for v in rack.xyz_world_m], "rpy": [round(v, 6) for v in rack.rpy_world_rad]}}
-    return RackProblem(name=rack.name, rack_type=rack.rack_type.name, state=state, goal=rack.goal,
-                       raw=MappingProxyType(raw))

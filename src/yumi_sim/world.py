@@ -48,11 +48,11 @@ import pybullet as pb
 from tube_common.config import RackType, TubeType
 from tube_common.errors import StateError, TubeError
 from tube_common.plan import Arm
-from tube_common.problem import EMPTY, Problem, problem_to_yaml
+from tube_common.problem import EMPTY, Problem, RackProblem, problem_to_yaml
 from tube_common.robot import ARM_JOINT_NAMES, FINGER_JOINT_NAMES
 from yumi_sim.markers import rack_box_geometry
 from yumi_sim.robot_config import RobotConfig, load_robot_config
-from yumi_sim.scene import Scene, SceneRack, rotation_from_rpy, scene_rack_problem
+from yumi_sim.scene import Scene, SceneRack, rotation_from_rpy
 from yumi_sim.sim_config import SimConfig, load_sim_config
 
 __all__ = ["SimConfig", "SimTube", "SimWorld", "load_sim_config", "JOINT_STATE_NAMES"]
@@ -634,11 +634,8 @@ class SimWorld:
     def ground_truth_yaml(self) -> str:
         """:meth:`ground_truth` in the problem format (a scene file; ``loose_tubes`` as an extra key)."""
         gt = self.ground_truth()
-        racks = []
-        for entry in gt["racks"]:
-            base = scene_rack_problem(self._racks[entry["name"]], entry["state"])
-            racks.append(type(base)(name=base.name, rack_type=base.rack_type, state=base.state, goal=base.goal,
-                                    raw=MappingProxyType({"pose": entry["pose"]})))
+        racks = [RackProblem(name=e["name"], rack_type=e["rack_type"], state=e["state"], goal=e["goal"],
+                             raw=MappingProxyType({"pose": e["pose"]})) for e in gt["racks"]]
         problem = Problem(racks=tuple(racks), tube_types=MappingProxyType(gt["tube_types"]),
                           extra=MappingProxyType({"loose_tubes": gt["loose_tubes"]}))
         return problem_to_yaml(problem)
