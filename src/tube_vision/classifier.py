@@ -19,7 +19,7 @@ from torch import nn
 from tube_common.errors import ConfigError
 from tube_vision.config import GridSpec, VisionConfig
 
-__all__ = ["EMPTY_CLASS", "MODEL_FORMAT", "TubeNet", "TubeClassifier", "load_classifier"]
+__all__ = ["EMPTY_CLASS", "MODEL_FORMAT", "TubeNet", "TubeClassifier", "load_classifier", "new_classifier", "use_one_thread"]
 
 EMPTY_CLASS = "empty"
 MODEL_FORMAT = 1
@@ -99,6 +99,12 @@ class TubeClassifier:
             if extra:
                 parts.append(f"tube types not configured in vision.tube_types: {', '.join(extra)}")
             raise ConfigError(where, f"model classes do not match the configured tube types ({'; '.join(parts)}); register and retrain")
+
+
+def use_one_thread() -> None:
+    """Run torch on one thread: for this small net (50 holes per scan) one thread is about 5x
+    faster than two on a shared 2-core machine. Entry points call it; the library never does."""
+    torch.set_num_threads(1)
 
 
 def new_classifier(grid: GridSpec, tube_type_names: Sequence[str], seed: int, info: Mapping[str, Any] | None = None) -> TubeClassifier:

@@ -188,6 +188,9 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``tube-vision``; returns the exit code."""
     args = _parser().parse_args(argv)
+    from tube_vision.classifier import use_one_thread
+
+    use_one_thread()
     handlers = {"register": _cmd_register, "train": _cmd_train, "eval": _cmd_eval, "scan": _cmd_scan}
     try:
         return handlers[args.command](args)

@@ -71,7 +71,13 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
 def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
     """Map points (N, 3) given in frame b into frame a; returns float64 (N, 3)."""
     pts = np.asarray(points_b, dtype=float).reshape(-1, 3)
-    return pts @ np.asarray(T_a_b[:3, :3]).T + np.asarray(T_a_b[:3, 3])
+    R = np.asarray(T_a_b, dtype=float)
+    # column-wise (no BLAS call): predictable on a loaded machine, exact in float64
+    out = np.empty_like(pts)
+    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+    for i in range(3):
+        out[:, i] = R[i, 0] * x + R[i, 1] * y + R[i, 2] * z + R[i, 3]
+    return out
 
 
 def yaw_of(T: np.ndarray) -> float:

@@ -120,6 +120,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--world-frame", default="world")
     parser.add_argument("--wait", type=float, default=5.0, help="seconds to wait for the cloud service per call")
     args, _ros_args = parser.parse_known_args(argv)
+    from tube_vision.classifier import use_one_thread
+
+    use_one_thread()
     try:
         cfg = load_vision_config(args.config)
         sensor = load_sensor_config(args.sensor)

@@ -66,12 +66,17 @@ class RackFit:
 
 @dataclass(frozen=True)
 class RackDetection:
-    """Result of :func:`detect_racks`: ``status``, a one-line ``reason`` and the fits (OK: one per rack)."""
+    """Result of :func:`detect_racks`: ``status``, a one-line ``reason`` and the fits (OK: one per rack).
+
+    ``points_world`` (OK only) holds the cloud's points inside the workspace box and above the
+    table (N, 3) [m]: everything the per-hole classification needs, already cropped.
+    """
 
     status: DetectStatus
     reason: str
     racks: tuple[RackFit, ...] = ()
     table_z_world_m: float = 0.0
+    points_world: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:
@@ -131,13 +136,15 @@ def _extent_at(xy: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray]:
     return R @ ((lo + hi) / 2.0), hi - lo
 
 
-def _pca_frame(xy: np.ndarray, search_rad: float = math.radians(12.0), step_rad: float = math.radians(0.5)) -> tuple[float, np.ndarray, np.ndarray]:
+def _pca_frame(xy: np.ndarray, search_rad: float = math.radians(12.0)) -> tuple[float, np.ndarray, np.ndarray]:
     """Rough planar frame of a rack-top: major-axis angle [rad], centre (2,) [m], extents (2,) [m].
 
     PCA gives the main axes; since occlusion by tubes makes the visible rack top uneven, the
     angle is then refined to the one whose bounding box (robust percentiles) is smallest,
-    searching +-12 deg around the PCA axis.
+    searching +-12 deg around the PCA axis (2 deg steps, then 0.25 deg steps).
     """
+    if len(xy) > 3000:
+        xy = xy[:: int(math.ceil(len(xy) / 3000))]
     mean = xy.mean(axis=0)
     cov = np.cov((xy - mean).T)
     w, v = np.linalg.eigh(cov)
@@ -145,11 +152,13 @@ def _pca_frame(xy: np.ndarray, search_rad: float = math.radians(12.0), step_rad:
     theta0 = math.atan2(major[1], major[0])
     local = xy - mean
     best = None
-    for theta in theta0 + np.arange(-search_rad, search_rad + 1e-9, step_rad):
-        centre, extent = _extent_at(local, float(theta))
-        area = float(extent[0] * extent[1])
-        if best is None or area < best[0]:
-            best = (area, float(theta), centre, extent)
+    for span, step in ((search_rad, math.radians(2.0)), (math.radians(2.0), math.radians(0.25))):
+        centre_angle = theta0 if best is None else best[1]
+        for theta in centre_angle + np.arange(-span, span + 1e-9, step):
+            centre, extent = _extent_at(local, float(theta))
+            area = float(extent[0] * extent[1])
+            if best is None or area < best[0]:
+                best = (area, float(theta), centre, extent)
     assert best is not None
     _, theta, centre, extent = best
     if extent[1] > extent[0]:  # keep the first axis the longer one
@@ -220,15 +229,19 @@ def detect_racks(points_world: np.ndarray, cfg: VisionConfig) -> RackDetection:
     of the four axis-aligned PCA candidates; ties from the rack's symmetry resolve to the yaw
     nearest ``rack.reference_yaw_rad``).
     """
-    lo = np.asarray(cfg.workspace_min_world_m)
-    hi = np.asarray(cfg.workspace_max_world_m)
-    pts = points_world[np.all((points_world >= lo) & (points_world <= hi), axis=1)]
+    (x0, y0, z0), (x1, y1, z1) = cfg.workspace_min_world_m, cfg.workspace_max_world_m
+    x, y, z = points_world[:, 0], points_world[:, 1], points_world[:, 2]
+    pts = points_world[(x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (z >= z0) & (z <= z1)]
     if len(pts) == 0:
         return RackDetection(DetectStatus.NO_RACK, NO_RACK.format(detail="no points inside the workspace box"))
-    table_z = cfg.table_z_world_m if cfg.table_z_world_m is not None else estimate_table_z(pts)
+    if cfg.table_z_world_m is not None:
+        table_z = cfg.table_z_world_m
+    else:  # every 7th point is plenty for the mode of the heights
+        table_z = estimate_table_z(pts[:: 7] if len(pts) > 7000 else pts)
     above = pts[pts[:, 2] > table_z + cfg.above_table_min_m]
     if len(above) < 50:
         return RackDetection(DetectStatus.NO_RACK, NO_RACK.format(detail="nothing stands on the table"), table_z_world_m=table_z)
+    on_table = above
     # Cluster the footprints (points projected on the table): caps float above the rack top
     # when the transparent tube bodies return no points, yet they belong to the rack below.
     # Only what could be a rack or a tube standing in one takes part (not an arm above it).
@@ -266,7 +279,7 @@ def detect_racks(points_world: np.ndarray, cfg: VisionConfig) -> RackDetection:
         band = cluster[band_mask]
         if len(band) < 100:
             continue  # nothing at a rack-top height: not a rack
-        band_rough = _pca_frame(band[:: max(1, len(band) // 4000), :2])
+        band_rough = _pca_frame(band[:, :2])
         if min(band_rough[2]) < cfg.min_rack_fraction * smallest:
             continue  # a few rack-top-high points, too small for a rack
         fit, why = _fit_cluster((rough, band_rough), band, table_z, cfg)
@@ -305,4 +318,4 @@ def detect_racks(points_world: np.ndarray, cfg: VisionConfig) -> RackDetection:
         )
     ox, oy = cfg.rack.name_origin_world_m
     fits.sort(key=lambda f: math.hypot(f.T_world_rack[0, 3] - ox, f.T_world_rack[1, 3] - oy))
-    return RackDetection(DetectStatus.OK, "", racks=tuple(fits), table_z_world_m=table_z)
+    return RackDetection(DetectStatus.OK, "", racks=tuple(fits), table_z_world_m=table_z, points_world=on_table)

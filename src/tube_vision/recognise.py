@@ -196,7 +196,7 @@ def recognise(points_sensor: np.ndarray, T_world_sensor: np.ndarray, cfg: Vision
     racks = []
     for name, fit in zip(cfg.rack.names, det.racks):
         rt = fit.rack_type
-        grids = hole_grids(points_world, fit.T_world_rack, rt, cfg.grid)
+        grids = hole_grids(det.points_world, fit.T_world_rack, rt, cfg.grid)
         idx, conf = model.predict(grids)
         rows, confs, labels = [], [], []
         for r in range(rt.rows):
