@@ -27,7 +27,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 from tube_common.errors import TubeError
 from yumi_sim.cell import RealtimeMonitor, SimCell, run_realtime

@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 
 from tube_common.config import config_dir
 from tube_common.errors import SceneError
-from yumi_sim.robot_config import load_robot_config
 from yumi_sim.scene import load_scene, parse_scene, rack_corners_world_m, rotation_from_rpy
 
 GOOD = """
