@@ -6,6 +6,8 @@ import threading
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tube_common.errors import StateError, TubeError
 from yumi_sim.cell import RealtimeMonitor, SimCell, run_realtime
@@ -162,3 +164,31 @@ def test_node_publishes_the_world_joint_names():
     from yumi_sim import node, world
 
     assert node.JOINT_STATE_NAMES == world.JOINT_STATE_NAMES
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(costs=st.lists(st.floats(0.0, 0.0039), min_size=5, max_size=60),
+       stalls=st.dictionaries(st.integers(0, 59), st.floats(0.0, 0.09), max_size=3))
+def test_ticks_always_start_on_the_deadline_grid_once_caught_up(costs, stalls):
+    """Whatever each tick costs (below one period) and short stalls (below max_catch_up_s), tick k
+    never starts before t0 + k * period, and the loop ends on the grid: no drift."""
+    clock = FakeClock()
+    starts = []
+
+    class Costly:
+        def tick(self, t):
+            k = len(starts)
+            starts.append(clock.t)
+            clock.t += costs[k % len(costs)] + stalls.get(k, 0.0)
+
+        def close(self):
+            pass
+
+    n = len(costs)
+    stats = run_realtime(SimCell(FakeWorld(), [Costly()]), 250.0, max_ticks=n, clock=clock, sleep=clock.sleep,
+                         max_catch_up_s=0.1)
+    t0 = 100.0
+    assert all(s >= t0 + k * 0.004 - 1e-9 for k, s in enumerate(starts))
+    assert stats.resyncs == 0 and stats.ticks == n
+    if not stalls:
+        assert starts == pytest.approx([t0 + k * 0.004 for k in range(n)], abs=1e-9)
