@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import sys
 import time
@@ -57,6 +58,7 @@ def main(argv=None) -> int:
     conf_m = np.zeros((n_cls, n_cls + 1), dtype=np.int64)
     dts, drs, lat, render = [], [], [], []
     failures: dict[str, int] = {}
+    load_start = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     t_prev = time.perf_counter()
     for i, (scene, pts) in enumerate(iter_scans(args.scans, args.seed, cfg, sensor, CELL_FACTORIES[args.world])):
         render.append(time.perf_counter() - t_prev)
@@ -90,9 +92,10 @@ def main(argv=None) -> int:
     wrong = n - correct - unknown
     empty_row = conf_m[classes.index(EMPTY_CLASS)]
     when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    machine = f"{platform.node()} ({platform.machine()}, {platform.processor() or 'cpu'}, {len(__import__('os').sched_getaffinity(0))} cores available, shared), Python {platform.python_version()}"
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    machine = f"load average at the end {load}; {platform.node()} ({platform.machine()}, {platform.processor() or 'cpu'}, {len(os.sched_getaffinity(0))} cores available, shared), Python {platform.python_version()}"
     lines = [
-        f"Vision benchmark, {when}, {machine}",
+        f"Vision benchmark, {when}; load average at the start {load_start}, {machine}",
         f"`.venv/bin/python bench/vision.py --scans {args.scans} --seed {args.seed} --world {args.world}`; model `{cfg.model_path.name}` (dataset {model.info.get('dataset', '?')})",
         "",
         "| metric | value | target |",

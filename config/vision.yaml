@@ -24,8 +24,9 @@ rack:
   symmetry_margin: 0.02       # fitness difference below which two yaw candidates are a geometric tie
   reference_yaw_rad: -1.5707963  # [rad] ties (the rack's 180 deg symmetry) resolve to the rack x axis closest to this
   max_racks: 2                # more rack-sized clusters than this: "several racks"
-  names: [main, target]       # rack names, given in order of distance from name_origin_world_m
-  name_origin_world_m: [0.40, 0.0]
+  names:                      # number of racks seen -> {rack name: anchor [x, y] in world [m]}; each rack
+    1: {main: [0.40, 0.0]}    # takes the name of the nearest free anchor (config/scenes/*.yaml use these)
+    2: {source: [0.40, 0.115], target: [0.40, -0.115]}
 classifier:
   model: models/tube_classifier.pt   # relative to the repository root (or absolute)
   confidence_threshold: 0.90  # [0, 1] below this a hole is unknown ('?'), never guessed

@@ -44,8 +44,7 @@ class RackFitConfig:
     symmetry_margin: float
     reference_yaw_rad: float
     max_racks: int
-    names: tuple[str, ...]
-    name_origin_world_m: tuple[float, float]
+    names: Mapping[int, Mapping[str, tuple[float, float]]]  # racks seen -> {name: anchor xy [m]}
 
 
 @dataclass(frozen=True)
@@ -132,15 +131,24 @@ def parse_vision_config(
     dists = rk.get("icp_max_distance_m")
     if not (isinstance(dists, list) and dists and all(isinstance(d, (int, float)) and 0 < d < 0.05 for d in dists)):
         raise ConfigError(f"{r}.icp_max_distance_m", f"expected a list of distances in (0, 0.05) m, got {dists!r}")
-    names = rk.get("names")
-    if not (isinstance(names, list) and names and all(isinstance(n, str) and n and n.replace("_", "a").isalnum() and n == n.lower() for n in names)):
-        raise ConfigError(f"{r}.names", f"expected a list of rack names [a-z0-9_]+, got {names!r}")
-    origin = rk.get("name_origin_world_m")
-    if not (isinstance(origin, list) and len(origin) == 2 and all(isinstance(v, (int, float)) for v in origin)):
-        raise ConfigError(f"{r}.name_origin_world_m", f"expected [x, y], got {origin!r}")
     max_racks = int(require_number(rk, "max_racks", r, minimum=1, maximum=16, integer=True))
-    if max_racks > len(names):
-        raise ConfigError(f"{r}.names", f"{len(names)} names for max_racks = {max_racks}")
+    raw_names = rk.get("names")
+    if not isinstance(raw_names, dict):
+        raise ConfigError(f"{r}.names", "expected a mapping: number of racks seen -> {rack name: [x, y] anchor}")
+    names: dict[int, Mapping[str, tuple[float, float]]] = {}
+    for count in range(1, max_racks + 1):
+        table = raw_names.get(count, raw_names.get(str(count)))
+        where_n = f"{r}.names.{count}"
+        if not isinstance(table, dict) or len(table) != count:
+            raise ConfigError(where_n, f"expected {count} rack name(s) with their [x, y] anchors, got {table!r}")
+        entry: dict[str, tuple[float, float]] = {}
+        for name, xy in table.items():
+            if not (isinstance(name, str) and name and name.replace("_", "a").isalnum() and name == name.lower() and name.isascii()):
+                raise ConfigError(where_n, f"rack name {name!r} is not [a-z0-9_]+")
+            if not (isinstance(xy, list) and len(xy) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in xy)):
+                raise ConfigError(f"{where_n}.{name}", f"expected an anchor [x, y] in metres, got {xy!r}")
+            entry[name] = (float(xy[0]), float(xy[1]))
+        names[count] = MappingProxyType(entry)
     rack_cfg = RackFitConfig(
         rack_types=tuple(rack_types[n] for n in names_rt),
         band_m=require_number(rk, "band_m", r, minimum=0.0002, maximum=0.01),
@@ -153,8 +161,7 @@ def parse_vision_config(
         symmetry_margin=require_number(rk, "symmetry_margin", r, minimum=0.0, maximum=1.0),
         reference_yaw_rad=require_number(rk, "reference_yaw_rad", r, minimum=-7.0, maximum=7.0),
         max_racks=max_racks,
-        names=tuple(names),
-        name_origin_world_m=(float(origin[0]), float(origin[1])),
+        names=MappingProxyType(names),
     )
     cl = _section(raw, "classifier", where)
     c = f"{where}.classifier"

@@ -316,6 +316,4 @@ def detect_racks(points_world: np.ndarray, cfg: VisionConfig) -> RackDetection:
             racks=tuple(fits),
             table_z_world_m=table_z,
         )
-    ox, oy = cfg.rack.name_origin_world_m
-    fits.sort(key=lambda f: math.hypot(f.T_world_rack[0, 3] - ox, f.T_world_rack[1, 3] - oy))
     return RackDetection(DetectStatus.OK, "", racks=tuple(fits), table_z_world_m=table_z, points_world=on_table)

@@ -14,6 +14,7 @@ Expected failures come back as a :class:`Recognition` whose ``status`` says what
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -34,6 +35,7 @@ __all__ = [
     "Recognition",
     "recognise",
     "goal_from_recognition",
+    "rack_names",
     "EMPTY_CLOUD",
     "NON_FINITE",
     "BAD_SHAPE",
@@ -60,7 +62,7 @@ class RackRecognition:
     """One recognised rack.
 
     Attributes:
-        name: rack name (``vision.rack.names``, in order of distance from ``name_origin_world_m``).
+        name: rack name (``vision.rack.names``: the nearest anchor for the number of racks seen).
         rack_type: key of ``config/racks.yaml``.
         T_world_rack: (4, 4) pose [m], read-only.
         fit_score: ICP fitness in [0, 1]; fit_rmse_m: ICP inlier RMSE [m].
@@ -146,6 +148,22 @@ class Recognition:
         return problem_to_yaml(self.to_problem())
 
 
+def rack_names(fits, cfg: VisionConfig) -> list[str]:
+    """Names of the fitted racks: with n racks seen, each takes the name of the nearest free
+    anchor of ``rack.names[n]`` (pairs taken in order of increasing distance)."""
+    anchors = cfg.rack.names[len(fits)]
+    pairs = sorted(
+        (math.hypot(f.T_world_rack[0, 3] - xy[0], f.T_world_rack[1, 3] - xy[1]), i, name)
+        for i, f in enumerate(fits)
+        for name, xy in anchors.items()
+    )
+    out: dict[int, str] = {}
+    for _, i, name in pairs:
+        if i not in out and name not in out.values():
+            out[i] = name
+    return [out[i] for i in range(len(fits))]
+
+
 def _bad(reason: str, cfg: VisionConfig) -> Recognition:
     return Recognition(RecognitionStatus.BAD_INPUT, reason, tube_types={c: t.name for c, t in cfg.tube_types.items()})
 
@@ -194,7 +212,7 @@ def recognise(points_sensor: np.ndarray, T_world_sensor: np.ndarray, cfg: Vision
         return Recognition(status, det.reason, tube_types=chars, timings_s={"detect": t2 - t1})
     char_of = cfg.char_of_type
     racks = []
-    for name, fit in zip(cfg.rack.names, det.racks):
+    for name, fit in zip(rack_names(det.racks, cfg), det.racks):
         rt = fit.rack_type
         grids = hole_grids(det.points_world, fit.T_world_rack, rt, cfg.grid)
         idx, conf = model.predict(grids)

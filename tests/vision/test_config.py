@@ -32,7 +32,7 @@ def test_shipped_configs_load():
 
 def _set(raw, path, value):
     d = raw
-    keys = path.split(".")
+    keys = [int(k) if k.isdigit() else k for k in path.split(".")]
     for k in keys[:-1]:
         d = d[k]
     if value is KeyError:
@@ -50,8 +50,11 @@ VISION_CASES = [
     ("segmentation.dbscan_eps_m", -1.0, "vision.segmentation.dbscan_eps_m"),
     ("rack.rack_types", ["rack_9x9"], "unknown rack type 'rack_9x9'"),
     ("rack.icp_max_distance_m", [], "vision.rack.icp_max_distance_m"),
-    ("rack.names", ["Main"], "vision.rack.names"),
-    ("rack.max_racks", 5, "vision.rack.names"),
+    ("rack.names", ["main"], "vision.rack.names"),
+    ("rack.names.1", {"Main": [0.4, 0.0]}, "rack name 'Main'"),
+    ("rack.names.2", {"a": [0.4, 0.1]}, "vision.rack.names.2"),
+    ("rack.names.1", {"main": "centre"}, "vision.rack.names.1.main"),
+    ("rack.max_racks", 5, "vision.rack.names.3"),
     ("classifier.confidence_threshold", 1.5, "vision.classifier.confidence_threshold"),
     ("classifier.z_cells", KeyError, "vision.classifier.z_cells: missing"),
     ("tube_types", {"x": "blue_cap_16x100"}, "type character 'x'"),

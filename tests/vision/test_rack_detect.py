@@ -63,14 +63,15 @@ def test_symmetric_rack_turned_past_90_deg_resolves_to_the_reference_yaw(vision_
     assert dt < 0.001 and dr < math.radians(0.5)
 
 
-def test_two_separate_racks_are_both_found_and_named_by_distance(vision_cfg, sensor_cfg):
+def test_two_separate_racks_are_both_found(vision_cfg, sensor_cfg):
     near = placement(vision_cfg, (0.40, 0.12), -90.0, name="a")
     far = placement(vision_cfg, (0.40, -0.14), -90.0, name="b")
     pw, _ = scan_world(vision_cfg, sensor_cfg, [near, far], seed=13)
     det = detect_racks(pw, vision_cfg)
     assert det.ok, det.reason
     assert len(det.racks) == 2
-    for fit, truth in zip(det.racks, (near, far)):  # nearer to name_origin_world_m (0.40, 0) first
+    for truth in (near, far):
+        fit = min(det.racks, key=lambda f: np.linalg.norm(f.T_world_rack[:3, 3] - truth.T_world_rack[:3, 3]))
         dt, dr = pose_error(fit.T_world_rack, truth.T_world_rack)
         assert dt < 0.001 and dr < math.radians(0.5)
 

@@ -40,7 +40,7 @@ def test_recognises_a_known_scene(vision_cfg, sensor_cfg, model, xy, yaw, rows, 
     rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
     assert rec.ok, rec.reason
     (rack,) = rec.racks
-    assert rack.name == vision_cfg.rack.names[0] and rack.rack_type == p.rack_type.name
+    assert rack.name == "main" and rack.rack_type == p.rack_type.name
     dt, dr = pose_error(rack.T_world_rack, p.T_world_rack)
     assert dt < 0.001 and dr < math.radians(0.5)
     _check_rack(rack, p.rows)
@@ -96,6 +96,21 @@ def test_goal_pattern_from_a_scanned_rack(vision_cfg, sensor_cfg, model):
     if rec2.racks[0].unknown_holes:
         rows, why = goal_from_recognition(rec2, "main")
         assert rows is None and "unknown" in why
+
+
+def test_two_racks_take_the_names_of_their_anchors(vision_cfg, sensor_cfg, model):
+    # as in config/scenes/separation.yaml: `source` on the robot's left, `target` on its right
+    src = placement(vision_cfg, (0.40, 0.12), -90.0, name="source")
+    dst = placement(vision_cfg, (0.40, -0.12), -90.0, rows=("." * 10,) * 5, name="target")
+    _, scan = scan_world(vision_cfg, sensor_cfg, [dst, src], seed=41)
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    assert rec.ok, rec.reason
+    assert sorted(r.name for r in rec.racks) == ["source", "target"]
+    for truth in (src, dst):
+        got = rec.rack(truth.name)
+        dt, _ = pose_error(got.T_world_rack, truth.T_world_rack)
+        assert dt < 0.001
+        _check_rack(got, truth.rows)
 
 
 def test_empty_cloud(vision_cfg, sensor_cfg, model):
