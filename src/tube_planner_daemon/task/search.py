@@ -31,7 +31,7 @@ from typing import Any, Mapping
 
 from tube_common.errors import ProblemFormatError
 from tube_common.problem import Problem, TYPE_CHARS
-from tube_planner_daemon.task.state import RackLayout, TaskMove, TaskState, access_levels, accessible_mask
+from tube_planner_daemon.task.state import RackLayout, TaskMove, TaskState, accessible_mask
 from tube_planner_daemon.task.weights import WeightMap
 
 __all__ = [
@@ -343,8 +343,9 @@ class _Expander:
 
     The guide (default mode only) estimates the moves still needed: the misplaced count
     ``m``, plus per misplaced tube 0 / 1 / 2 as it can be picked now / some filter pattern
-    around it has one blocking tube / more, plus per type with misplaced tubes 0 / 1 / 2
-    for the best empty hole admitting it (open / one blocker / more; 1 if none is empty).
+    around it holds only tubes that can be picked now / neither, plus per type with
+    misplaced tubes 0 / 1 / 2 for the best empty hole admitting it (same levels; 1 if no
+    hole admitting it is empty).
     """
 
     def __init__(self, start: TaskState, wm: WeightMap) -> None:
@@ -399,10 +400,11 @@ class _Expander:
                     out.append((s, d, bytes(child), 0, 0))
                     continue
                 occ_c = occ_s | lowd
-                a0, a1 = access_levels(lay, occ_c)
-                a1p = accessible_mask(lay, occ_c & ~a0)
+                a0 = accessible_mask(lay, occ_c)
+                # a1: holes whose blocking tubes could all be picked now (one move each)
+                a1 = accessible_mask(lay, occ_c & ~a0)
                 mis_c = mis_wo if d_ok else mis_wo | lowd
-                guide = m1 + (mis_c & ~a0).bit_count() + (mis_c & ~a1).bit_count() + (mis_c & ~a1p).bit_count()
+                guide = m1 + (mis_c & ~a0).bit_count() + (mis_c & ~a1).bit_count()
                 empty_c = real & ~occ_c
                 for t, mt in mis_t.items():
                     if t == k:
@@ -427,7 +429,8 @@ def _plan_moves(start: TaskState, pairs: list[tuple[int, int]]) -> tuple[TaskMov
 
 
 _RESTARTS = 20  #: randomised hill-climbing restarts after the first, deterministic one
-_RESTART_SHARE = 0.3  #: restarts stop after this share of the time budget
+_RESTART_SHARE = 0.2  #: restarts stop after this share of the time budget
+_RESTART_FACTOR = 1.0  #: ... or after this many times the duration of the first hill-climb
 _NOISE = 1.5  #: restarts: random value added to the guide, uniform in [0, _NOISE)
 _RESTART_BEAM = 16  #: restarts: states kept per breadth-first depth
 _RESTART_DEPTH = 5  #: restarts: deepest escape from a plateau [moves]
@@ -490,7 +493,8 @@ def _search_fast(
         best, _ = _hill_climb(start, exp, tick, counts)
         # randomised restarts: keep the shortest plan; stop early once the bound is met
         attempt = 0
-        restart_until = t0 + _RESTART_SHARE * timeout_s
+        first_s = time.monotonic() - t0
+        restart_until = min(t0 + _RESTART_SHARE * timeout_s, time.monotonic() + _RESTART_FACTOR * first_s)
         while (best is None or len(best) > bound) and attempt < _RESTARTS and time.monotonic() < restart_until:
             attempt += 1
             plan, _ = _hill_climb(
@@ -518,9 +522,74 @@ def _search_fast(
             TaskStatus.INFEASIBLE, f"{why} ({counts['expanded']} states explored)", (), 0, lb, False,
             counts["expanded"], elapsed,
         )
+    if len(pairs) > bound:
+        pairs = _shorten(start, exp, pairs)
     moves = _plan_moves(start, pairs)
     proved = len(moves) <= bound
+    elapsed = time.monotonic() - t0
     return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, proved, counts["expanded"], elapsed)
+
+
+def _valid_plan(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]]) -> bool:
+    """True if every move is legal and allowed in turn and the plan ends solved."""
+    lay, admit, compiled, use_wm = exp.lay, exp.admit, exp.compiled, exp.use_wm
+    cells = bytearray(start.cells)
+    occ = start.occupancy
+    for s, d in pairs:
+        bs, bd = 1 << s, 1 << d
+        if not occ & bs or occ & bd or not accessible_mask(lay, occ) & bs:
+            return False
+        if not accessible_mask(lay, occ ^ bs) & bd:
+            return False
+        if use_wm:
+            frozen = bytes(cells)
+            if compiled.pick_blocked(frozen, s) or compiled.place_blocked(frozen, s, d):
+                return False
+        cells[d], cells[s] = cells[s], _EMPTY_B
+        occ ^= bs | bd
+    return all(b == _EMPTY_B or admit[b] >> i & 1 for i, b in enumerate(cells))
+
+
+def _shorten(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Remove detours from a valid plan; every candidate is checked by replaying the whole plan.
+
+    Candidates: a tube moved twice (``a -> b`` ... ``b -> c``) becomes one move ``a -> c``
+    at either of the two places (or none, if ``c == a``); a single move is dropped.
+    """
+    improved = True
+    while improved:
+        improved = False
+        n = len(pairs)
+        for i in range(n):
+            a, b = pairs[i]
+            for j in range(i + 1, n):
+                s_j, d_j = pairs[j]
+                if b in (s_j, d_j) or a in (s_j, d_j):
+                    if s_j != b:
+                        break  # the hole is used by another move first
+                    middle = pairs[i + 1 : j]
+                    rest = pairs[j + 1 :]
+                    if d_j == a:
+                        options = [pairs[:i] + middle + rest]
+                    else:
+                        options = [pairs[:i] + [(a, d_j)] + middle + rest, pairs[:i] + middle + [(a, d_j)] + rest]
+                    for cand in options:
+                        if _valid_plan(start, exp, cand):
+                            pairs = cand
+                            improved = True
+                            break
+                    break
+            if improved:
+                break
+        if improved:
+            continue
+        for i in range(len(pairs)):
+            cand = pairs[:i] + pairs[i + 1 :]
+            if _valid_plan(start, exp, cand):
+                pairs = cand
+                improved = True
+                break
+    return pairs
 
 
 def _hill_climb(  # type: ignore[no-untyped-def]
