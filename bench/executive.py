@@ -20,6 +20,7 @@ default 5 ms GIL switch interval). Both the loop and the controller run SCHED_FI
 allowed (root or CAP_SYS_NICE).
 
     .venv/bin/python bench/executive.py [--seconds 60] [--world pybullet|kinematic] [--compare]
+    .venv/bin/python bench/executive.py --gil [--seconds 10]   # what the GIL does to a loop thread
 """
 
 from __future__ import annotations
@@ -78,6 +79,7 @@ def controller_main(conn, ports: dict, seconds: float, world_kind: str) -> None:
     conn.send("ready")
     conn.recv()  # go
     restarts = {arm: 0 for arm in Arm}
+    causes: list[str] = []
     stale = {arm: 0 for arm in Arm}
     cycles = 0
     late = 0
@@ -101,6 +103,7 @@ def controller_main(conn, ports: dict, seconds: float, world_kind: str) -> None:
                 if not c.sending:  # after a stop: the operator restarts the session
                     stale[arm] += c.stale_cycles
                     restarts[arm] += 1
+                    causes.append(f"{arm.value}: {c.end_reason} {getattr(c, 'collision_cause', '')}".strip())
                     c.restart_session()
             cycles += 1
     finally:
@@ -109,7 +112,7 @@ def controller_main(conn, ports: dict, seconds: float, world_kind: str) -> None:
             c.close()
         if hasattr(world, "close"):
             world.close()
-    conn.send({"cycles": cycles, "stale": stale, "restarts": restarts, "late_ticks": late})
+    conn.send({"cycles": cycles, "stale": stale, "restarts": restarts, "late_ticks": late, "causes": causes})
 
 
 # ------------------------------------------------------------------------------- load
@@ -259,6 +262,61 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
     conn.send({"reply_s": reply, "proc_s": proc, "ruckig_s": ruckig_s, "results": results, "load": load_out})
 
 
+# ------------------------------------------------------------------------------- GIL probe
+def gil_probe(conn, mode: str, seconds: float, switch_interval_s: float) -> None:
+    """Wake-up delay of a SCHED_FIFO thread sleeping 1 ms while another thread of the same
+    interpreter is idle, runs pure Python, or runs TOPP-RA."""
+    from tube_exec.limits import load_arm_limits
+    from tube_exec.trajectory import time_parameterize
+
+    sys.setswitchinterval(switch_interval_s)
+    lim = load_arm_limits(Arm.RIGHT)
+    mid = (lim.lower_rad + lim.upper_rad) / 2
+    time_parameterize(np.array([mid, mid + 0.3]), lim)
+    stop = threading.Event()
+    late: list[float] = []
+
+    def probe():
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40))
+        except (PermissionError, OSError, AttributeError):
+            pass
+        while not stop.is_set():
+            t = time.perf_counter()
+            time.sleep(0.001)
+            late.append(time.perf_counter() - t - 0.001)
+
+    th = threading.Thread(target=probe)
+    th.start()
+    rng = np.random.default_rng(0)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if mode == "TOPP-RA":
+            time_parameterize(np.array([mid, mid + rng.uniform(-0.4, 0.4, 7)]), lim)
+        elif mode == "pure Python":
+            sum(i * i for i in range(10000))
+        else:
+            time.sleep(0.01)
+    stop.set()
+    th.join()
+    conn.send(np.array(late))
+
+
+def gil_table(seconds: float) -> None:
+    ctx = mp.get_context("spawn")
+    print("| other thread | switch interval | wake-up delay p50 / p99 / max [ms] |")
+    print("|---|---|---|")
+    for mode in ("idle", "pure Python", "TOPP-RA"):
+        for sw in (0.005, 0.0005):
+            a, b = ctx.Pipe()
+            p = ctx.Process(target=gil_probe, args=(b, mode, seconds, sw), daemon=True)
+            p.start()
+            late = a.recv() * 1e3
+            p.join(5)
+            print(f"| {mode} | {sw * 1e3:.1f} ms | {np.percentile(late, 50):.3f} / {np.percentile(late, 99):.3f} / {late.max():.2f} |",
+                  flush=True)
+
+
 # ------------------------------------------------------------------------------- driver
 def run_case(name: str, seconds: float, world: str, *, busy: bool, switch_interval_s: float, structure: str) -> dict:
     ctx = mp.get_context("spawn")
@@ -326,10 +384,16 @@ def main(argv=None) -> int:
     ap.add_argument("--world", choices=("pybullet", "kinematic"), default="pybullet")
     ap.add_argument("--compare", action="store_true", help="also the 5 ms switch interval and the own-process loop")
     ap.add_argument("--verbose", action="store_true", help="print the cause of every fault")
+    ap.add_argument("--gil", action="store_true", help="only the GIL probe table (a SCHED_FIFO thread's wake-up delay)")
     args = ap.parse_args(argv)
     if args.seconds <= 0:
         print("executive bench: --seconds must be positive", file=sys.stderr)
         return 2
+    if args.gil:
+        print(f"# GIL probe: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.node()}, "
+              f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}, {args.seconds:.0f} s per row")
+        gil_table(args.seconds)
+        return 0
     cases = [
         ("own process, idle", dict(busy=False, switch_interval_s=0.0005, structure="process")),
         ("own process, other core busy", dict(busy=True, switch_interval_s=0.0005, structure="process")),
@@ -354,6 +418,8 @@ def main(argv=None) -> int:
             for arm, r in case["ex"]["results"].items():
                 for c in r.get("causes", []):
                     print(f"#   {arm.value}: {c}")
+            for c in case["ctrl"]["causes"]:
+                print(f"#   controller session end: {c}")
     return 0
 
 

@@ -5,7 +5,7 @@ timing:
   acceleration_scale: 0.98      # fraction of robot.yaml's acceleration limits (TOPP-RA grid error)
   linear_velocity_scale: 0.3    # slower straight pick-up / place-down segments (JointPathStep.linear)
 loop:
-  structure: thread             # [thread|process]; thread chosen by the numbers in docs/executive.md
+  structure: process            # [process|thread]: the loop in its own process, chosen by the numbers in docs/executive.md
   switch_interval_s: 0.0005     # sys.setswitchinterval while the loop thread runs (default 0.005)
   command_queue: 16             # bounded hand-over queue from the caller threads to the loop
   latency_samples: 65536        # ring buffer of reply latencies kept for statistics

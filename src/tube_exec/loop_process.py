@@ -31,7 +31,7 @@ from tube_exec.rt_loop import ArmSnapshot, LoopEvent, RtLoop
 from tube_exec.streamer import StreamMode
 from tube_exec.trajectory import TimedTrajectory
 
-__all__ = ["RtLoopProcess"]
+__all__ = ["RtLoopProcess", "open_loop"]
 
 _FAULTS = tuple(FaultName)
 _SLOT = 21  # doubles per arm: fb(7) ref(7) mode token ok have cycle rx mask
@@ -266,3 +266,26 @@ class RtLoopProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def open_loop(ports: Mapping[Arm, int], config: ExecutiveConfig, *, host: str = "127.0.0.1"):
+    """Start the real-time loop as ``config.loop.structure`` says.
+
+    Args:
+        ports: the EGM port of each arm (``config/egm.yaml`` ``sensor_ports``).
+        config: the executive configuration.
+        host: address to bind.
+
+    Returns:
+        A running :class:`RtLoopProcess` (``process``) or a started :class:`RtLoop` (``thread``);
+        both have the slow-path API :class:`~tube_exec.executor.MoveExecutor` uses. Close it.
+    """
+    if config.loop.structure == "process":
+        return RtLoopProcess(ports, config, host=host)
+    from tube_exec.egm_client import EgmChannel
+    from tube_exec.limits import load_arm_limits
+
+    channels = {arm: EgmChannel(arm, (host, int(p))) for arm, p in ports.items()}
+    loop = RtLoop(channels, {arm: load_arm_limits(arm) for arm in ports}, config)
+    loop.start()
+    return loop

@@ -125,3 +125,20 @@ def test_a_port_in_use_is_a_clear_error():
         s.bind(("127.0.0.1", 0))
         with pytest.raises(StateError, match="did not start: OSError"):
             RtLoopProcess({Arm.LEFT: s.getsockname()[1]}, load_executive_config())
+
+
+def test_open_loop_follows_the_configured_structure():
+    import dataclasses
+
+    from tube_exec.loop_process import open_loop
+    from tube_exec.rt_loop import RtLoop
+
+    cfg = load_executive_config()
+    assert cfg.loop.structure == "process"  # chosen by the numbers (docs/executive.md)
+    thread_cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, structure="thread"))
+    loop = open_loop({Arm.LEFT: _free_udp_port()}, thread_cfg)
+    try:
+        assert isinstance(loop, RtLoop) and loop.arms == (Arm.LEFT,)
+        assert not loop.snapshot(Arm.LEFT).have_feedback
+    finally:
+        loop.close()
