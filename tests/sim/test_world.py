@@ -39,7 +39,7 @@ def _states(world):
     return {r["name"]: r["state"] for r in world.ground_truth()["racks"]}
 
 
-@pytest.mark.parametrize("name", ["default", "separation"])
+@pytest.mark.parametrize("name", ["default", "separation", "clinical_5x6"])
 def test_tubes_land_in_the_holes_of_the_grid_and_stay_upright_for_2_s(name):
     scene = load_scene(config_dir() / "scenes" / f"{name}.yaml")
     with SimWorld(scene) as world:
