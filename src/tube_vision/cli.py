@@ -146,10 +146,10 @@ def _render_scene(args: argparse.Namespace, cfg, sensor):
         from yumi_sim.world import SimWorld
 
         with SimWorld(scene) as world:
-            return PhoxiSim(world, sensor).scan(rng)
+            return PhoxiSim(world, sensor).acquire(rng)
     placements = [RackPlacement(r.name, r.rack_type, r.T_world_rack(), r.state) for r in scene.racks]
     with SyntheticCell(placements, scene.tube_types) as cell:
-        return PhoxiSim(cell, sensor).scan(rng)
+        return PhoxiSim(cell, sensor).acquire(rng)
 
 
 def _parser() -> argparse.ArgumentParser:

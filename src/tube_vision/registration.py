@@ -191,7 +191,7 @@ def iter_scans(
         pattern = patterns[i % len(patterns)] if patterns else None
         scene = sample_scene(rng, rack, chars, nominal_yaw_rad=cfg.rack.reference_yaw_rad, pattern=pattern)
         with cell_factory([scene.placement], tube_types) as cell:
-            scan = PhoxiSim(cell, sensor).scan(np.random.default_rng(scene.noise_seed), noise=noise)
+            scan = PhoxiSim(cell, sensor).acquire(np.random.default_rng(scene.noise_seed), noise=noise)
         yield scene, scan.points_sensor
 
 
@@ -224,7 +224,7 @@ def register(
         if dt > MAX_LABEL_POSE_ERROR_M or dr > MAX_LABEL_YAW_ERROR_RAD:
             skipped.append(f"scan {i}: detection off by {dt * 1000:.1f} mm / {math.degrees(dr):.1f} deg")
             continue
-        g = hole_grids(transform_points(sensor.T_world_sensor, pts), fit.T_world_rack, fit.rack_type, cfg.grid)
+        g = hole_grids(det.points_world, fit.T_world_rack, fit.rack_type, cfg.grid)  # as recognise() does
         truth = "".join(scene.placement.rows)
         lab = [0 if ch == "." else index_of[cfg.tube_types[ch].name] for ch in truth]
         grids.append(g.astype(np.float16))

@@ -131,8 +131,12 @@ class PhoxiSim:
         z[d >= 1.0] = np.inf
         return z, np.asarray(seg, dtype=np.int64).reshape(d.shape)
 
-    def scan(self, rng: np.random.Generator, T_world_sensor: np.ndarray | None = None, *, noise: bool = True) -> Scan:
-        """Take one scan.
+    def scan(self, rng: np.random.Generator, T_world_sensor: np.ndarray | None = None, *, noise: bool = True) -> np.ndarray:
+        """Take one scan; the points only: float32 (N, 3) [m] in the optical frame (see :meth:`acquire`)."""
+        return self.acquire(rng, T_world_sensor, noise=noise).points_sensor
+
+    def acquire(self, rng: np.random.Generator, T_world_sensor: np.ndarray | None = None, *, noise: bool = True) -> Scan:
+        """Take one scan with per-point intensity and the pose it was taken from.
 
         Args:
             rng: the random generator of the noise model (seed it for reproducible scans).

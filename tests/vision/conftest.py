@@ -39,5 +39,5 @@ def placement(cfg, xy=(0.40, 0.0), yaw_deg=-90.0, rows=None, name="main", rack_t
 def scan_world(cfg, sensor, placements, seed=0, noise=True):
     """Points in the world frame (N, 3) and in the sensor frame of one scan of a synthetic cell."""
     with SyntheticCell(placements, dict(cfg.tube_types)) as cell:
-        scan = PhoxiSim(cell, sensor).scan(np.random.default_rng(seed), noise=noise)
+        scan = PhoxiSim(cell, sensor).acquire(np.random.default_rng(seed), noise=noise)
     return transform_points(sensor.T_world_sensor, scan.points_sensor), scan

@@ -40,7 +40,7 @@ def boxes():
 
 
 def test_back_projection_puts_surfaces_where_they_are(boxes, sensor_cfg):
-    scan = PhoxiSim(boxes, sensor_cfg).scan(np.random.default_rng(0), noise=False)
+    scan = PhoxiSim(boxes, sensor_cfg).acquire(np.random.default_rng(0), noise=False)
     assert scan.points_sensor.dtype == np.float32 and scan.points_sensor.shape[1] == 3
     pw = transform_points(sensor_cfg.T_world_sensor, scan.points_sensor)
     table = pw[np.abs(pw[:, 2]) < 0.002]
@@ -55,13 +55,13 @@ def test_back_projection_puts_surfaces_where_they_are(boxes, sensor_cfg):
 
 
 def test_points_lie_within_the_scanning_range(boxes, sensor_cfg):
-    scan = PhoxiSim(boxes, sensor_cfg).scan(np.random.default_rng(1), noise=False)
+    scan = PhoxiSim(boxes, sensor_cfg).acquire(np.random.default_rng(1), noise=False)
     z = scan.points_sensor[:, 2]
     assert z.min() >= sensor_cfg.range_min_m and z.max() <= sensor_cfg.range_max_m
 
 
 def test_depth_noise_is_a_few_tenths_of_a_millimetre(boxes, sensor_cfg):
-    pw = transform_points(sensor_cfg.T_world_sensor, PhoxiSim(boxes, sensor_cfg).scan(np.random.default_rng(2)).points_sensor)
+    pw = transform_points(sensor_cfg.T_world_sensor, PhoxiSim(boxes, sensor_cfg).acquire(np.random.default_rng(2)).points_sensor)
     table = pw[(np.abs(pw[:, 2]) < 0.003) & (pw[:, 0] > 0.3) & (pw[:, 0] < 0.5) & (np.abs(pw[:, 1]) < 0.1)]
     sigma = float(np.std(table[:, 2]))
     assert 0.5 * sensor_cfg.noise.depth_sigma_m < sigma < 2.0 * sensor_cfg.noise.depth_sigma_m
@@ -69,9 +69,10 @@ def test_depth_noise_is_a_few_tenths_of_a_millimetre(boxes, sensor_cfg):
 
 def test_same_seed_same_scan_other_seed_other_noise(boxes, sensor_cfg):
     cam = PhoxiSim(boxes, sensor_cfg)
-    a = cam.scan(np.random.default_rng(5)).points_sensor
-    b = cam.scan(np.random.default_rng(5)).points_sensor
-    c = cam.scan(np.random.default_rng(6)).points_sensor
+    a = cam.scan(np.random.default_rng(5))
+    b = cam.scan(np.random.default_rng(5))
+    c = cam.scan(np.random.default_rng(6))
+    assert isinstance(a, np.ndarray) and a.dtype == np.float32 and a.shape[1] == 3
     assert np.array_equal(a, b)
     assert len(a) != len(c) or not np.array_equal(a, c)
 
@@ -102,7 +103,7 @@ def test_transparent_bodies_lose_points_caps_do_not(vision_cfg, sensor_cfg):
 
 @pytest.mark.parametrize("suffix", [".npz", ".ply"])
 def test_scan_files(tmp_path, boxes, sensor_cfg, suffix):
-    full = PhoxiSim(boxes, sensor_cfg).scan(np.random.default_rng(0))
+    full = PhoxiSim(boxes, sensor_cfg).acquire(np.random.default_rng(0))
     scan = dataclasses.replace(full, points_sensor=full.points_sensor[::100], intensity=full.intensity[::100])
     path = tmp_path / f"scan{suffix}"
     save_scan(path, scan)
@@ -117,7 +118,7 @@ def test_scan_files(tmp_path, boxes, sensor_cfg, suffix):
 
 
 def test_scan_file_errors(tmp_path, boxes, sensor_cfg):
-    scan = PhoxiSim(boxes, sensor_cfg).scan(np.random.default_rng(0), noise=False)
+    scan = PhoxiSim(boxes, sensor_cfg).acquire(np.random.default_rng(0), noise=False)
     with pytest.raises(TubeError, match="unknown suffix"):
         save_scan(tmp_path / "scan.txt", scan)
     bad = tmp_path / "bad.npz"

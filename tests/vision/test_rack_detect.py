@@ -121,7 +121,7 @@ def test_a_solid_block_of_rack_size_is_a_poor_fit(vision_cfg, sensor_cfg):
 
     block = Block()
     try:
-        scan = PhoxiSim(block, sensor_cfg).scan(np.random.default_rng(0))
+        scan = PhoxiSim(block, sensor_cfg).acquire(np.random.default_rng(0))
     finally:
         pb.disconnect(physicsClientId=block.client)
     det = detect_racks(transform_points(sensor_cfg.T_world_sensor, scan.points_sensor), vision_cfg)

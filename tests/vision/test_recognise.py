@@ -170,7 +170,7 @@ def test_recognises_the_simulator_default_scene(vision_cfg, sensor_cfg, model):
     from yumi_sim.scene import default_scene_path, load_scene
 
     with world_mod.SimWorld(load_scene(default_scene_path())) as world:
-        scan = PhoxiSim(world, sensor_cfg).scan(np.random.default_rng(40))
+        scan = PhoxiSim(world, sensor_cfg).acquire(np.random.default_rng(40))
         truth = world.ground_truth()["racks"][0]
         T_true = world.T_world_rack("main")
     rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
