@@ -178,3 +178,18 @@ def test_recognises_the_simulator_default_scene(vision_cfg, sensor_cfg, model):
     dt, dr = pose_error(rec.racks[0].T_world_rack, T_true)
     assert dt < 0.001 and dr < math.radians(0.5)
     _check_rack(rec.racks[0], tuple(truth["state"]))
+
+
+def test_rack_names_pick_the_nearest_free_anchor(vision_cfg):
+    from tube_vision.rack_detect import RackFit
+    from tube_vision.recognise import rack_names
+
+    rack = vision_cfg.rack.rack_types[0]
+
+    def fit(x, y):
+        return RackFit(rack, make_transform((x, y, 0.0)), 1.0, 0.0, False, 1000)
+
+    assert rack_names([fit(0.30, 0.2)], vision_cfg) == ["main"]  # one rack is `main` wherever it stands
+    assert rack_names([fit(0.40, -0.10), fit(0.40, 0.13)], vision_cfg) == ["target", "source"]
+    # both nearer to `source`: the nearer one takes it, the other gets `target`
+    assert rack_names([fit(0.40, 0.02), fit(0.40, 0.10)], vision_cfg) == ["target", "source"]
