@@ -53,4 +53,18 @@ node:
 #     ros: yumi_sim.egm_controller:attach_ros           # optional, attach(ctx, component) once ROS is up
 #     params: {arm: left}                               # optional, ctx.params
 # A factory sees the components listed before it in ctx.components (by name).
-components: []
+components:
+  - name: egm_left
+    factory: yumi_sim.cell_components:egm_component
+    params: {arm: left}
+  - name: egm_right
+    factory: yumi_sim.cell_components:egm_component
+    params: {arm: right}
+  - name: can
+    factory: yumi_sim.cell_components:can_component
+  - name: phoxi
+    factory: yumi_sim.cell_components:phoxi_component
+    ros: yumi_sim.cell_components:phoxi_ros
+  - name: faults
+    factory: yumi_sim.cell_components:faults_component
+    ros: yumi_sim.cell_components:faults_ros

@@ -10,7 +10,9 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from rosutil import free_port, python, ros_env, start_process, stop_process, wait_for_port  # noqa: E402
+from rosutil import (  # noqa: E402
+    free_port, make_cell_config, python, ros_env, start_process, stop_process, wait_for_port,
+)
 
 
 @pytest.fixture(scope="session")
@@ -18,11 +20,13 @@ def ros_master(tmp_path_factory):
     """Start ``rosmaster --core`` on a free port; yields the environment for ROS children.
 
     The test process itself is pointed at the same master (``os.environ``), so that a test may
-    call ``rospy.init_node`` once (see :func:`rospy_node`).
+    call ``rospy.init_node`` once (see :func:`rospy_node`). ``TUBE_CONFIG_DIR`` points at a copy
+    of ``config/`` with free EGM and CAN ports (:func:`rosutil.make_cell_config`).
     """
     home = tmp_path_factory.mktemp("ros_home")
     port = free_port()
     env = ros_env(port, home)
+    env["TUBE_CONFIG_DIR"] = str(make_cell_config(home / "config"))
     proc = start_process([python(), "/usr/bin/rosmaster", "--core", "-p", str(port)], env=env,
                          log=home / "rosmaster.log")
     try:

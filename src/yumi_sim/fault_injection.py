@@ -174,6 +174,12 @@ class FaultInjector:
                 self._misdetect[0] = (left - 1, pts)
             return pts
 
+    def close(self) -> None:
+        """Disarm everything (the cell is shutting down)."""
+        with self._lock:
+            self._armed.clear()
+            self._misdetect.clear()
+
     @property
     def pending(self) -> int:
         with self._lock:

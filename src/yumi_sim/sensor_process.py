@@ -1,0 +1,152 @@
+"""The simulated PhoXi in its own process, so that a scan never stalls the 250 Hz physics.
+
+Rendering one 1032x772 depth image takes about 0.5 s of CPU in pybullet's TINY renderer, and
+pybullet holds the GIL while it renders: done in the simulator's process it would freeze the EGM
+controllers for that long. Instead, a child process keeps a *mirror* of the world (the same
+scene built again, never stepped). For each scan the simulator takes a snapshot of every body
+pose and joint under the cell lock (well under a millisecond), sends it to the child, and the
+child poses its mirror and renders with :class:`yumi_sim.phoxi.PhoxiSim`.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pybullet as pb
+
+from tube_common.errors import StateError
+
+__all__ = ["WorldSnapshot", "take_snapshot", "apply_snapshot", "SensorProcess"]
+
+
+@dataclass(frozen=True)
+class WorldSnapshot:
+    """Poses of every movable thing: body id -> (xyz, quaternion xyzw); robot joint name -> q."""
+
+    bodies: dict[int, tuple[tuple[float, ...], tuple[float, ...]]]
+    joints: dict[str, float]
+
+
+def take_snapshot(world: Any) -> WorldSnapshot:
+    """Snapshot ``world`` (hold the cell lock). Racks and tubes by body id, the robot by joint name."""
+    c = world.client
+    ids = list(world._rack_body.values()) + [t.body_id for t in world.tubes.values()]
+    bodies = {}
+    for body in ids:
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+        bodies[int(body)] = (tuple(pos), tuple(orn))
+    joints = {}
+    for j in range(pb.getNumJoints(world.robot_id, physicsClientId=c)):
+        info = pb.getJointInfo(world.robot_id, j, physicsClientId=c)
+        if info[2] in (pb.JOINT_REVOLUTE, pb.JOINT_PRISMATIC):
+            joints[info[1].decode()] = float(pb.getJointState(world.robot_id, j, physicsClientId=c)[0])
+    return WorldSnapshot(bodies, joints)
+
+
+def apply_snapshot(world: Any, snap: WorldSnapshot) -> None:
+    """Pose a (mirror) world as in ``snap``; bodies it does not have are ignored."""
+    c = world.client
+    n = pb.getNumBodies(physicsClientId=c)
+    have = {pb.getBodyUniqueId(i, physicsClientId=c) for i in range(n)}
+    for body, (pos, orn) in snap.bodies.items():
+        if body in have:
+            pb.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=c)
+    for j in range(pb.getNumJoints(world.robot_id, physicsClientId=c)):
+        name = pb.getJointInfo(world.robot_id, j, physicsClientId=c)[1].decode()
+        if name in snap.joints:
+            pb.resetJointState(world.robot_id, j, snap.joints[name], physicsClientId=c)
+
+
+def _child(conn: Any, scene_path: str, scene_text: str | None, config_dir: str | None) -> None:
+    import os
+
+    if config_dir:
+        os.environ["TUBE_CONFIG_DIR"] = config_dir
+    try:
+        from tube_vision.sensor import load_sensor_config
+        from yumi_sim.phoxi import PhoxiSim
+        from yumi_sim.scene import load_scene, parse_scene
+        from yumi_sim.world import SimWorld
+
+        scene = parse_scene(scene_text, scene_path) if scene_text is not None else load_scene(Path(scene_path))
+        world = SimWorld(scene)
+        sensor = PhoxiSim(world, load_sensor_config())
+        conn.send(("ready", None))
+    except Exception as exc:  # reported to the parent as one line
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    while True:
+        try:
+            req = conn.recv()
+        except EOFError:
+            break
+        if req is None:
+            break
+        snap, seed = req
+        try:
+            apply_snapshot(world, snap)
+            scan = sensor.acquire(np.random.default_rng(seed))
+            conn.send(("scan", (scan.points_sensor, scan.T_world_sensor, scan.frame_id)))
+        except Exception as exc:
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    world.close()
+
+
+class SensorProcess:
+    """A PhoXi rendering child process (see the module docstring).
+
+    Args:
+        scene_path: the scene file the simulator runs (the mirror is built from it).
+        scene_text: the scene's text, if it did not come from a file.
+        start_timeout_s: how long the child may take to build its mirror [s].
+
+    Raises:
+        StateError: the child failed to start; the message says why.
+    """
+
+    def __init__(self, scene_path: str, scene_text: str | None = None, *, start_timeout_s: float = 60.0) -> None:
+        import os
+
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_child, args=(child, scene_path, scene_text, os.environ.get("TUBE_CONFIG_DIR")),
+                                 name="phoxi-render", daemon=True)
+        self._proc.start()
+        self._lock = threading.Lock()
+        if not self._conn.poll(start_timeout_s):
+            self.close()
+            raise StateError(f"the PhoXi render process did not start within {start_timeout_s} s")
+        kind, detail = self._conn.recv()
+        if kind != "ready":
+            self.close()
+            raise StateError(f"the PhoXi render process failed: {detail}")
+        self.scans = 0
+
+    def scan(self, snap: WorldSnapshot, seed: int, timeout_s: float = 30.0) -> tuple[np.ndarray, np.ndarray, str]:
+        """Render one scan of the world as in ``snap``: (points (N,3) float32 sensor frame [m], T_world_sensor, frame_id)."""
+        with self._lock:
+            if not self._proc.is_alive():
+                raise StateError("the PhoXi render process is not running")
+            self._conn.send((snap, int(seed)))
+            if not self._conn.poll(timeout_s):
+                raise StateError(f"the PhoXi render process gave no scan within {timeout_s} s")
+            kind, payload = self._conn.recv()
+            if kind != "scan":
+                raise StateError(f"the PhoXi render process failed: {payload}")
+            self.scans += 1
+            return payload
+
+    def close(self) -> None:
+        try:
+            self._conn.send(None)
+        except (OSError, ValueError):
+            pass
+        self._proc.join(5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(2.0)
