@@ -83,7 +83,7 @@ def controller_main(conn, ports: dict, seconds: float, world_kind: str) -> None:
     stale = {arm: 0 for arm in Arm}
     cycles = 0
     late = 0
-    t0 = time.monotonic()
+    t0 = time.monotonic()  # the schedule: tick k at t0 + k * DT
     k = 0
     try:
         while True:
@@ -95,7 +95,8 @@ def controller_main(conn, ports: dict, seconds: float, world_kind: str) -> None:
             if deadline > now:
                 time.sleep(deadline - now)
             elif now - deadline > 0.001:
-                late += 1
+                late += 1  # a fixed-period controller: the next tick a full period after this one
+                t0 += now - deadline
             world.step()
             t = world.sim_time_s
             for arm, c in ctrls.items():
