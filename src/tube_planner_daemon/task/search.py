@@ -1,23 +1,28 @@
 """A* over rack states (seed Text S3), with the weight map (Text S4) and multi-rack moves (Text S7).
 
-Each node is a state of all racks; a move picks one tube and places it into an empty hole,
-children come only from moves that pass the six simple filters and that the weight map
-allows; ``g`` is the number of moves so far and ``h`` the number of misplaced tubes. Among
-equal priorities the smaller ``h`` goes first (Text S3), then the newest node.
+Each node is a state of all racks; a move picks one tube and places it into an empty hole
+of any rack; children come only from moves that pass the six simple filters (each rack's
+own neighbourhood) and that the weight map allows. ``g`` is the number of moves so far,
+``h`` the number of misplaced tubes (the plan format's ``lower_bound``).
 
 Two modes:
 
-- default (fast): weighted A*, priority ``g + w * h`` (``w`` = :data:`FAST_WEIGHT`), with a
-  second tie-break that prefers moving tubes out of the 3x3 neighbourhoods that block a
-  misplaced tube or a goal hole. It finds plans quickly on crowded racks, where tubes that
-  block others need temporary places. Optimality is reported only where it is proved: when
-  the plan's length equals the admissible bound of the start state (below).
-- ``optimal=True``: A* with the admissible, consistent heuristic ``h + [no direct move]``:
-  the misplaced count, plus one when no misplaced tube can reach a hole that admits it in
-  one legal move (then the next move is necessarily an extra one). The first plan found is
-  the shortest; a spent budget is reported as ``timeout``, never as a worse plan.
+- ``optimal=True``: A* with ``f = g + h'``, ties to the smaller ``h`` (Text S3), then the
+  newest node; heapq open list, closed set, children generated lazily. ``h'`` is ``h``
+  plus one when no misplaced tube can reach a hole admitting it in one legal move (the
+  next move is then necessarily an extra one): admissible and consistent, so the first
+  plan found is the shortest; a spent budget is reported as ``timeout``.
+- default (fast): enforced hill-climbing on ``h`` -- from the present state a beam-limited
+  breadth-first search for the nearest states with fewer misplaced tubes, which finds the
+  temporary placements that blockers need; among them the one with the best *guide*
+  (``h`` plus the blocking of misplaced tubes and of their goal holes, see
+  :class:`_Expander`) is committed. A few seeded randomised restarts keep the shortest
+  plan; detours are then removed by replay (:func:`_shorten`). If hill-climbing gets
+  stuck, a complete weighted best-first search (``g + w * guide``) runs from the start.
+  ``optimal`` is reported only where proved: the plan is as short as ``h'`` of the start.
 
-Both modes are complete: an exhausted search space is a proof of infeasibility.
+Both modes are complete: an exhausted search space proves ``infeasible``. Moves are
+reversible (a legal move can always be undone), so the state graph is undirected.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from typing import Any, Mapping
 
 from tube_common.errors import ProblemFormatError
 from tube_common.problem import Problem, TYPE_CHARS
-from tube_planner_daemon.task.state import RackLayout, TaskMove, TaskState, accessible_mask
+from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, accessible_mask
 from tube_planner_daemon.task.weights import WeightMap
 
 __all__ = [
@@ -338,6 +343,10 @@ def _search(
     return TaskPlanResult(TaskStatus.SOLVED, "", tuple(moves), len(moves), lb, proved, expanded, elapsed)
 
 
+_DIG_MAX = 4  #: fallback from a stuck state with at most this many misplaced tubes digs them out
+_BURIED = 1  #: guide: extra cost of a misplaced tube that single moves of pickable tubes cannot free
+
+
 class _Expander:
     """Generates the legal, allowed children of a state with their misplaced count and guide value.
 
@@ -355,6 +364,20 @@ class _Expander:
         self.use_wm = not self.compiled.empty
         self.real = self.lay.real_mask
         self.evaluated = 0
+        self.dig = False
+        stride = self.lay.stride
+        self.pattern_masks: dict[int, tuple[int, ...]] = {}
+        for i, hole in enumerate(self.lay.holes):
+            if hole is not None:
+                masks = []
+                for offsets in PATTERNS.values():
+                    mask = 0
+                    for dr, dc in offsets:
+                        j = i + dr * stride + dc
+                        if self.lay.holes[j] is not None:
+                            mask |= 1 << j
+                    masks.append(mask)
+                self.pattern_masks[i] = tuple(masks)
 
     def children(self, cells: bytes) -> tuple[int, list[tuple[int, int, bytes, int, int]]]:
         """``(m, [(src, dst, child cells, child m, child guide), ...])`` of ``cells``."""
@@ -373,6 +396,14 @@ class _Expander:
         m = misplaced.bit_count()
         out: list[tuple[int, int, bytes, int, int]] = []
         p = accessible_mask(lay, occ) & occ
+        if self.dig:
+            # digging: only tubes within two holes of a misplaced tube move
+            stride = lay.stride
+            near = misplaced
+            for _ in range(2):
+                row = near | (near << 1) | (near >> 1)
+                near = row | (row << stride) | (row >> stride)
+            p &= near
         while p:
             low = p & -p
             s = low.bit_length() - 1
@@ -400,11 +431,14 @@ class _Expander:
                     out.append((s, d, bytes(child), 0, 0))
                     continue
                 occ_c = occ_s | lowd
+                if self.dig:
+                    out.append((s, d, bytes(child), m1, self._dig_guide(occ_c, m1, mis_wo if d_ok else mis_wo | lowd)))
+                    continue
                 a0 = accessible_mask(lay, occ_c)
                 # a1: holes whose blocking tubes could all be picked now (one move each)
                 a1 = accessible_mask(lay, occ_c & ~a0)
                 mis_c = mis_wo if d_ok else mis_wo | lowd
-                guide = m1 + (mis_c & ~a0).bit_count() + (mis_c & ~a1).bit_count()
+                guide = m1 + (mis_c & ~a0).bit_count() + _BURIED * (mis_c & ~a1).bit_count()
                 empty_c = real & ~occ_c
                 for t, mt in mis_t.items():
                     if t == k:
@@ -416,6 +450,20 @@ class _Expander:
                 out.append((s, d, bytes(child), m1, guide))
         self.evaluated += len(out)
         return m, out
+
+
+    def _dig_guide(self, occ: int, m: int, misplaced: int) -> int:
+        """Guide for digging out a few buried tubes: ``m`` plus, per misplaced tube, the cheapest
+        of its filter patterns, where a tube standing in it costs 1 if it can be picked now
+        and 3 if it is buried itself."""
+        total = m
+        masks = self.pattern_masks
+        hard = occ & ~accessible_mask(self.lay, occ)
+        while misplaced:
+            low = misplaced & -misplaced
+            misplaced ^= low
+            total += min((occ & mk).bit_count() + 2 * (hard & mk).bit_count() for mk in masks[low.bit_length() - 1])
+        return total
 
 
 def _plan_moves(start: TaskState, pairs: list[tuple[int, int]]) -> tuple[TaskMove, ...]:
@@ -489,28 +537,46 @@ def _search_fast(
     _, kids = exp.children(start.cells)
     bound = lb if any(m1 < lb for _, _, _, m1, _ in kids) else lb + 1
     best: list[tuple[int, int]] | None = None
+    # where hill-climbing got stuck with the fewest misplaced tubes: (m, prefix of moves, cells)
+    stuck: list[tuple[int, list[tuple[int, int]], bytes]] = []
     try:
-        best, _ = _hill_climb(start, exp, tick, counts)
+        best = _hill_climb(start, exp, tick, counts, stuck=stuck)
         # randomised restarts: keep the shortest plan; stop early once the bound is met
         attempt = 0
         first_s = time.monotonic() - t0
         restart_until = min(t0 + _RESTART_SHARE * timeout_s, time.monotonic() + _RESTART_FACTOR * first_s)
         while (best is None or len(best) > bound) and attempt < _RESTARTS and time.monotonic() < restart_until:
             attempt += 1
-            plan, _ = _hill_climb(
+            plan = _hill_climb(
                 start, exp, tick, counts, rng=random.Random(attempt), noise=_NOISE,
                 beam=_RESTART_BEAM, max_depth=_RESTART_DEPTH,
-                max_moves=None if best is None else len(best) - 1,
+                max_moves=None if best is None else len(best) - 1, stuck=stuck,
             )
             if plan is not None and (best is None or len(plan) < len(best)):
                 best = plan
     except _Budget:
-        if best is None:
+        if best is None and not stuck:
             return budget_result()
     pairs = best
     try:
         if pairs is None:
-            pairs = _best_first(start, exp, w, tick, counts)
+            # complete search from the stuck state nearest to the goal: moves are reversible,
+            # so it lies in the start's connected component and exhausting it proves infeasibility
+            if stuck:
+                m_stuck, prefix, cells = min(stuck, key=lambda e: (e[0], len(e[1])))
+                suffix = None
+                if m_stuck <= _DIG_MAX:
+                    exp.dig = True
+                    suffix = _best_first(TaskState(start.layout, cells), exp, w, tick, counts)
+                    exp.dig = False
+                if suffix is None:
+                    suffix = _best_first(TaskState(start.layout, cells), exp, w, tick, counts)
+                pairs = None if suffix is None else prefix + suffix
+                if pairs is None and exp.use_wm:
+                    # recorded failures can make moves one-way: search from the start as well
+                    pairs = _best_first(start, exp, w, tick, counts)
+            else:
+                pairs = _best_first(start, exp, w, tick, counts)
     except _Budget:
         return budget_result()
     elapsed = time.monotonic() - t0
@@ -603,8 +669,11 @@ def _hill_climb(  # type: ignore[no-untyped-def]
     beam: int = 24,
     max_depth: int = 4,
     max_moves: int | None = None,
-):
-    """Stage 1 of :func:`_search_fast`: returns (plan as (src, dst) pairs or None, root has a direct move).
+    stuck: list[tuple[int, list[tuple[int, int]], bytes]] | None = None,
+) -> list[tuple[int, int]] | None:
+    """Stage 1 of :func:`_search_fast`: the plan as (src, dst) pairs, or None if stuck or too long.
+
+    When stuck, ``(misplaced count, moves so far, cells)`` is appended to ``stuck``.
 
     With ``rng``, a uniform random value in ``[0, noise)`` is added to the guide of every
     state it ranks (randomised restarts); ``max_moves`` abandons plans growing longer.
@@ -613,7 +682,6 @@ def _hill_climb(  # type: ignore[no-untyped-def]
     m = start.misplaced()
     committed = {cells}
     plan: list[tuple[int, int]] = []
-    root_direct: bool | None = None
     rand = rng.random if rng is not None else None
     while m > 0:
         frontier: list[tuple[bytes, tuple[tuple[int, int], ...]]] = [(cells, ())]
@@ -634,8 +702,6 @@ def _hill_climb(  # type: ignore[no-untyped-def]
                         better.append((key, m1, child, seq + ((s, d),), guide))
                     else:
                         rest.append((key, m1, child, seq + ((s, d),), guide))
-            if root_direct is None:
-                root_direct = bool(better)
             if better:
                 chosen = min(better, key=lambda e: (e[0], e[1]))
                 break
@@ -644,15 +710,17 @@ def _hill_climb(  # type: ignore[no-untyped-def]
             if not frontier:
                 break
         if chosen is None:
-            return None, bool(root_direct)
+            if stuck is not None:
+                stuck.append((m, list(plan), cells))
+            return None
         _, m, cells, seq, _ = chosen
         committed.add(cells)
         plan.extend(seq)
         if max_moves is not None and len(plan) >= max_moves:
-            return None, bool(root_direct)
+            return None
         if m < counts["best"]:
             counts["best"] = m
-    return plan, bool(root_direct)
+    return plan
 
 
 def _best_first(start: TaskState, exp: _Expander, w: float, tick: Any, counts: dict[str, int]):  # type: ignore[no-untyped-def]
