@@ -30,6 +30,8 @@ rack:
 classifier:
   model: models/tube_classifier.pt   # relative to the repository root (or absolute)
   confidence_threshold: 0.90  # [0, 1] below this a hole is unknown ('?'), never guessed
+  min_points_per_hole: 3      # fewer points in a hole's column: unseen (occluded), unknown ('?')
+  empty_max_points_above_top: 5   # an 'empty' answer with this many points over the rack top is unknown ('?')
   xy_cells: 8                 # voxel grid across one hole cell (both x and y)
   z_cells: 26                 # voxel grid along the hole axis
   z_max_m: 0.13               # [m] top of the column above the rack bottom

@@ -69,6 +69,8 @@ class VisionConfig:
     rack: RackFitConfig
     model_path: Path
     confidence_threshold: float
+    min_points_per_hole: int
+    empty_max_points_above_top: int
     grid: GridSpec
     tube_types: Mapping[str, TubeType]
 
@@ -201,6 +203,8 @@ def parse_vision_config(
         rack=rack_cfg,
         model_path=model_path,
         confidence_threshold=require_number(cl, "confidence_threshold", c, minimum=0.0, maximum=1.0),
+        min_points_per_hole=int(require_number(cl, "min_points_per_hole", c, minimum=0, maximum=10000, integer=True)),
+        empty_max_points_above_top=int(require_number(cl, "empty_max_points_above_top", c, minimum=1, maximum=10000, integer=True)),
         grid=grid,
         tube_types=MappingProxyType(dict(sorted(chars.items()))),
     )

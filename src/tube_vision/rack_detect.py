@@ -211,7 +211,7 @@ def _fit_cluster(
             break
     if not best:
         extent = roughs[-1][2]
-        return None, f"rack top of {extent[0] * 1000:.0f} x {extent[1] * 1000:.0f} mm matches no rack type"
+        return None, f"rack top of {extent[0] * 1000:.0f} x {extent[1] * 1000:.0f} mm matches no rack type (partly hidden or out of view?)"
     top = max(b[0] for b in best)
     ties = [b for b in best if top - b[0] <= cfg.rack.symmetry_margin and b[2] == max(best, key=lambda b: b[0])[2]]
     ref = cfg.rack.reference_yaw_rad

@@ -148,6 +148,36 @@ class Recognition:
         return problem_to_yaml(self.to_problem())
 
 
+def _physically_consistent(grids: np.ndarray, idx: np.ndarray, model: TubeClassifier, rack, cfg: VisionConfig) -> np.ndarray:
+    """Per hole: does the classifier's answer agree with what the column's points show?
+
+    The network is never trusted alone on inputs unlike its training data (an arm hiding part
+    of a hole, a cap half in shadow). A hole is left unknown when:
+
+    * its column holds fewer than ``min_points_per_hole`` points (not seen);
+    * the answer is ``empty`` but ``empty_max_points_above_top`` or more points lie over the
+      rack top (something stands there);
+    * the answer is a tube type but the highest well-populated layer of the column (3 points or
+      more) is not the layer of that type's cap top (+-1 layer).
+    """
+    g = cfg.grid
+    counts = np.expm1(2.0 * grids[:, 0].astype(np.float64)).sum(axis=(2, 3))  # (holes, z_cells) points per layer
+    dz = g.z_max_m / g.z_cells
+    ok = counts.sum(axis=1) >= cfg.min_points_per_hole - 0.5
+    above_top = counts[:, int(np.ceil((rack.height_m + 0.005) / dz)) :].sum(axis=1)
+    populated = counts >= 2.5
+    top_layer = np.where(populated.any(axis=1), g.z_cells - 1 - np.argmax(populated[:, ::-1], axis=1), -1)
+    by_name = {t.name: t for t in cfg.tube_types.values()}
+    for k, ci in enumerate(idx):
+        label = model.classes[int(ci)]
+        if label == EMPTY_CLASS:
+            ok[k] &= above_top[k] < cfg.empty_max_points_above_top - 0.5
+        else:
+            cap_top_m = rack.base_m + by_name[label].height_m
+            ok[k] &= abs(int(top_layer[k]) - int(cap_top_m / dz)) <= 1
+    return ok
+
+
 def rack_names(fits, cfg: VisionConfig) -> list[str]:
     """Names of the fitted racks: with n racks seen, each takes the name of the nearest free
     anchor of ``rack.names[n]`` (pairs taken in order of increasing distance)."""
@@ -216,6 +246,7 @@ def recognise(points_sensor: np.ndarray, T_world_sensor: np.ndarray, cfg: Vision
         rt = fit.rack_type
         grids = hole_grids(det.points_world, fit.T_world_rack, rt, cfg.grid)
         idx, conf = model.predict(grids)
+        conf = np.where(_physically_consistent(grids, idx, model, rt, cfg), conf, 0.0)
         rows, confs, labels = [], [], []
         for r in range(rt.rows):
             row_chars, row_conf, row_lab = [], [], []
@@ -245,7 +276,9 @@ def recognise(points_sensor: np.ndarray, T_world_sensor: np.ndarray, cfg: Vision
     t3 = time.perf_counter()
     timings = {"prepare": t1 - t0, "detect": t2 - t1, "classify": t3 - t2, "total": t3 - t0}
     n_unknown = sum(len(r.unknown_holes) for r in racks)
-    reason = f"{n_unknown} hole(s) unknown (confidence below {cfg.confidence_threshold:.2f})" if n_unknown else ""
+    reason = (
+        f"{n_unknown} hole(s) unknown (unseen, or confidence below {cfg.confidence_threshold:.2f})" if n_unknown else ""
+    )
     return Recognition(RecognitionStatus.OK, reason, tuple(racks), chars, timings)
 
 

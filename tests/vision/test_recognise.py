@@ -193,3 +193,61 @@ def test_rack_names_pick_the_nearest_free_anchor(vision_cfg):
     assert rack_names([fit(0.40, -0.10), fit(0.40, 0.13)], vision_cfg) == ["target", "source"]
     # both nearer to `source`: the nearer one takes it, the other gets `target`
     assert rack_names([fit(0.40, 0.02), fit(0.40, 0.10)], vision_cfg) == ["target", "source"]
+
+
+def test_holes_hidden_under_an_arm_are_unknown(vision_cfg, sensor_cfg, model):
+    """A plate 0.2 m above the rack's middle hides some holes: they must be '?', never 'empty'."""
+    import pybullet as pb
+
+    from tube_vision.synthetic import SyntheticCell
+    from yumi_sim.phoxi import PhoxiSim
+
+    p = placement(vision_cfg, (0.40, 0.0), -90.0)
+    with SyntheticCell([p], dict(vision_cfg.tube_types)) as cell:
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.02, 0.02, 0.005], physicsClientId=cell.client)
+        pb.createMultiBody(0, -1, vis, [0.40, 0.0, 0.2], physicsClientId=cell.client)
+        scan = PhoxiSim(cell, sensor_cfg).acquire(np.random.default_rng(42))
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    assert rec.ok, rec.reason
+    rack = rec.racks[0]
+    _check_rack(rack, p.rows)
+    assert len(rack.unknown_holes) >= 4
+    assert "unseen" in rec.reason
+
+
+def test_rack_partly_hidden_at_its_end_is_a_clear_failure(vision_cfg, sensor_cfg, model):
+    """With one end of the rack hidden its position along the rows is ambiguous: say so, never guess."""
+    import pybullet as pb
+
+    from tube_vision.synthetic import SyntheticCell
+    from yumi_sim.phoxi import PhoxiSim
+
+    p = placement(vision_cfg, (0.40, 0.0), -90.0)
+    with SyntheticCell([p], dict(vision_cfg.tube_types)) as cell:
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.06, 0.03, 0.005], physicsClientId=cell.client)
+        pb.createMultiBody(0, -1, vis, [0.40, 0.075, 0.2], physicsClientId=cell.client)
+        scan = PhoxiSim(cell, sensor_cfg).acquire(np.random.default_rng(43))
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    assert rec.status is RecognitionStatus.POOR_FIT
+    assert "partly hidden" in rec.reason
+
+
+def test_physical_consistency_rules(vision_cfg, model):
+    from tube_vision.recognise import _physically_consistent
+
+    rack, g = vision_cfg.rack.rack_types[0], vision_cfg.grid
+    dz = g.z_max_m / g.z_cells
+    grids = np.zeros((4, 1, g.z_cells, g.xy_cells, g.xy_cells), np.float32)
+    layer = lambda z: int(z / dz)  # noqa: E731
+    blue_top = rack.base_m + vision_cfg.tube_types["1"].height_m
+    grids[0, 0, layer(blue_top), 2:6, 2:6] = np.log1p(5.0) / 2  # a blue cap top
+    grids[1, 0, layer(blue_top), 2:6, 2:6] = np.log1p(5.0) / 2  # the same column...
+    grids[2, 0, layer(rack.base_m), :, :] = np.log1p(3.0) / 2  # an empty hole's floor
+    # grids[3]: nothing at all
+    c = model.classes
+    idx = np.array([c.index("blue_cap_16x100"), c.index("red_cap_13x75"), c.index("empty"), c.index("empty")])
+    ok = _physically_consistent(grids, idx, model, rack, vision_cfg)
+    assert ok.tolist() == [True, False, True, False]  # ...called red: wrong height; the last one unseen
+    idx[2] = c.index("empty")
+    grids[2, 0, layer(0.09), 3, 3] = np.log1p(10.0) / 2  # ten points over the rack top: not empty
+    assert not _physically_consistent(grids, idx, model, rack, vision_cfg)[2]
