@@ -2,6 +2,12 @@
 # A value is either the rows of one rack (applied to the only rack in front of the robot),
 # or a mapping rack name -> rows (several racks, e.g. separation into a new rack).
 # Characters as in spec/problem-format.md: `.` no tube, `1`-`9` only that type, `*` any tube.
+default: |                 # the goal of config/scenes/default.yaml
+  1 1 . . 2 2 . . 3 3
+  1 1 . . 2 2 . . 3 3
+  1 1 . . 2 2 . . 3 3
+  1 1 . . 2 2 . . 3 3
+  1 1 . . 2 2 . . 3 3
 columns_5x10: |
   1 1 1 . . . 2 2 . 3
   1 1 1 . . . 2 2 . 3

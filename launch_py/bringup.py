@@ -115,8 +115,14 @@ def _topic_published(name: str) -> Callable[[], bool]:
     return check
 
 
-def cell_nodes(scene: Path, *, gui: bool = False, rviz: bool = False) -> list[NodeSpec]:
-    """The processes of the cell, in start order. Add new nodes here."""
+def cell_nodes(scene: Path, *, gui: bool = False, rviz: bool = False, cell_only: bool = False) -> list[NodeSpec]:
+    """The processes of the cell, in start order. Add new nodes here.
+
+    ``cell_only``: just the simulated hardware (simulator and robot_state_publisher), without
+    vision, the planner daemon and the executive.
+    """
+    import yaml
+
     py = sys.executable
     sim_argv = [py, "-m", "yumi_sim.node", "--scene", str(scene)] + (["--gui"] if gui else [])
     nodes = [
@@ -125,6 +131,17 @@ def cell_nodes(scene: Path, *, gui: bool = False, rviz: bool = False) -> list[No
                  (find_robot_state_publisher(), f"_publish_frequency:={RSP_PUBLISH_FREQUENCY_HZ}"),
                  ready=_topic_published("/tf")),
     ]
+    if not cell_only:
+        types = {ch: t.name for ch, t in load_scene(scene).tube_types.items()}
+        nodes += [
+            NodeSpec("tube_vision", (py, "-m", "tube_vision.node"), ready=_service_up("/tube_vision/recognise")),
+            NodeSpec("tube_planner_daemon",
+                     (py, "-m", "tube_planner_daemon.node",
+                      "_tube_types:=" + yaml.safe_dump(types, default_flow_style=True).strip()),
+                     ready=_service_up("/tube_planner/plan")),
+            NodeSpec("tube_exec", (py, "-m", "tube_exec.node"), ready=_service_up("/tube_exec/arrange"),
+                     ready_timeout_s=90.0),
+        ]
     if rviz:
         rviz_bin = shutil.which("rviz") or "/usr/bin/rviz"
         nodes.append(NodeSpec("rviz", (rviz_bin, "-d", str(RVIZ_CONFIG)), required=False))
@@ -195,6 +212,8 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--scene", type=Path, default=None, help="scene file (default config/scenes/default.yaml)")
     parser.add_argument("--rviz", action="store_true", help="also start rviz with launch_py/rviz/cell.rviz")
     parser.add_argument("--gui", action="store_true", help="open the pybullet GUI of the simulator")
+    parser.add_argument("--cell-only", action="store_true",
+                        help="only the simulated hardware: no vision, planner daemon or executive")
     return parser.parse_args(argv)
 
 
@@ -218,7 +237,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     scene_path = (args.scene if args.scene is not None else default_scene_path()).resolve()
     try:
         load_scene(scene_path)
-        nodes = cell_nodes(scene_path, gui=args.gui, rviz=args.rviz)
+        nodes = cell_nodes(scene_path, gui=args.gui, rviz=args.rviz, cell_only=args.cell_only)
     except TubeError as exc:
         _say(str(exc))
         return 2

@@ -66,7 +66,7 @@ def _wait_log(log: Path, text: str, proc: subprocess.Popen, timeout_s: float = 9
 def cell(ros_master, tmp_path_factory):
     """The cell brought up by tube-bringup on the session's master."""
     log = tmp_path_factory.mktemp("bringup") / "bringup.log"
-    proc = start_process([python(), "-m", "launch_py.bringup", "--scene", str(DEFAULT_SCENE)], env=ros_master, log=log)
+    proc = start_process([python(), "-m", "launch_py.bringup", "--cell-only", "--scene", str(DEFAULT_SCENE)], env=ros_master, log=log)
     try:
         _wait_log(log, "cell up", proc)
         yield proc, log
@@ -163,7 +163,7 @@ def test_bringup_starts_a_master_when_none_runs_and_stops_it(tmp_path):
     port = free_port()
     env = ros_env(port, tmp_path)
     log = tmp_path / "bringup.log"
-    proc = start_process([python(), "-m", "launch_py.bringup", "--scene", str(DEFAULT_SCENE)], env=env, log=log)
+    proc = start_process([python(), "-m", "launch_py.bringup", "--cell-only", "--scene", str(DEFAULT_SCENE)], env=env, log=log)
     try:
         _wait_log(log, "cell up", proc)
         assert "started a ROS master" in log.read_text()

@@ -1,0 +1,289 @@
+"""The executor of the arrange flow on this cell: the EGM loop, the CAN grippers, safe recovery.
+
+:class:`CellExecutor` adapts :class:`tube_exec.executor.MoveExecutor` (one move over EGM and
+CAN) to the arrange job's executor interface (``execute(move, cancel)``, ``recover()``), and
+owns the recovery that puts the robot in a known, safe state after a fault without losing the
+tube it may hold:
+
+1. restart the controller's EGM session where it stopped (the controller's RWS restart; here
+   ``/yumi_sim/restart_egm``), clear latched faults, and clear a gripper fault;
+2. if the arm still holds the tube: when it was at or in its target hole (``descend_place`` /
+   ``release``), open and rise; otherwise go back the way it came — reverse the executed joint
+   path to the grip pose in the source hole — open there and rise, so the tube stands where it
+   stood before the move;
+3. if it holds nothing but stopped in or near a rack (``descend_pick``, ``grip``, ``lift``),
+   rise back along its path;
+4. move every arm home.
+
+Only ``execute`` and ``recover`` move the robot, and never at the same time.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from tube_common.errors import StateError, TubeError
+from tube_common.plan import Arm, GripperStep, JointPathStep, MovePlan
+from tube_exec.arrange import StepOutcome
+
+__all__ = ["CellExecutor", "build_executor", "reverse_path_to"]
+
+_IN_PLACE = frozenset({"descend_place", "release"})
+_NEAR_RACK = frozenset({"descend_pick", "grip", "lift"})
+
+
+def reverse_path_to(q_now: Sequence[float], waypoints: Sequence[Sequence[float]]) -> list[tuple[float, ...]]:
+    """The way back from ``q_now`` (somewhere on the polyline ``waypoints``) to its first point.
+
+    Finds the segment nearest to ``q_now`` and returns ``[q_now, w_i, w_{i-1}, ..., w_0]`` (joint
+    values, same units as given), so that the arm retraces exactly the path it came along.
+    """
+    q = np.asarray(q_now, dtype=float)
+    W = np.asarray(waypoints, dtype=float)
+    best_i, best_d = 0, float("inf")
+    for i in range(len(W) - 1):
+        a, b = W[i], W[i + 1]
+        ab = b - a
+        t = float(np.clip(np.dot(q - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+        d = float(np.linalg.norm(a + t * ab - q))
+        if d < best_d:
+            best_i, best_d = i, d
+    path = [tuple(float(v) for v in q)] + [tuple(float(v) for v in W[j]) for j in range(best_i, -1, -1)]
+    out = [path[0]]
+    for p in path[1:]:
+        if np.max(np.abs(np.asarray(p) - np.asarray(out[-1]))) > 1e-6:
+            out.append(p)
+    return out
+
+
+class CellExecutor:
+    """EGM + CAN execution of moves and recovery (see the module docstring).
+
+    Args:
+        ports: EGM port per arm to listen on (``config/egm.yaml``).
+        home_rad: per arm, the home configuration [rad] (``config/robot.yaml``).
+        exec_cfg, grip_cfg: the executive's and the grippers' configuration.
+    """
+
+    def __init__(self, ports: Mapping[Arm, int], home_rad: Mapping[Arm, Sequence[float]], exec_cfg: Any,
+                 grip_cfg: Any, host: str = "127.0.0.1") -> None:
+        self._ports = dict(ports)
+        self._host = host
+        self._home = {arm: tuple(float(v) for v in q) for arm, q in home_rad.items()}
+        self._exec_cfg = exec_cfg
+        self._grip_cfg = grip_cfg
+        self._lock = threading.Lock()
+        self._last: tuple[MovePlan, Any] | None = None
+        self.loop = None
+        self.mx = None
+        self.grippers: dict[Arm, Any] = {}
+        self._restart = None
+        self._joint_state_cls = None
+        self.faults_seen: list[Any] = []
+
+    # -- life cycle ---------------------------------------------------------------------------
+    def start(self, rospy: Any, wait_s: float = 30.0) -> None:
+        """Open the EGM loop and the grippers and wait until both arms and grippers answer.
+
+        Raises:
+            StateError: no EGM feedback or no gripper heartbeat within ``wait_s``.
+        """
+        from sensor_msgs.msg import JointState
+        from tube_arrange.srv import RestartEgm
+
+        from tube_exec.executor import MoveExecutor
+        from tube_exec.gripper import CanGripper
+        from tube_exec.limits import load_arm_limits
+        from tube_exec.loop_process import open_loop
+
+        self._joint_state_cls = JointState
+        self.loop = open_loop(self._ports, self._exec_cfg, host=self._host)
+        self.grippers = {arm: CanGripper(self._grip_cfg, arm, on_fault=self.faults_seen.append) for arm in Arm}
+        self.mx = MoveExecutor(self.loop, self.grippers, {arm: load_arm_limits(arm) for arm in Arm}, self._exec_cfg,
+                               on_fault=self.faults_seen.append)
+        self._restart = rospy.ServiceProxy("/yumi_sim/restart_egm", RestartEgm)
+        end = time.monotonic() + wait_s
+        # Start both EGM sessions, as a driver starts the controller's RAPID program over RWS.
+        try:
+            rospy.wait_for_service("/yumi_sim/restart_egm", timeout=wait_s)
+            resp = self._restart(arm="both")
+        except (rospy.ROSException, rospy.ServiceException) as exc:
+            raise StateError(f"cannot start the EGM sessions: {exc}") from None
+        if not resp.ok:
+            raise StateError(f"cannot start the EGM sessions: {resp.message}")
+        while time.monotonic() < end:
+            if all(self.loop.snapshot(arm).have_feedback for arm in Arm):
+                break
+            time.sleep(0.05)
+        else:
+            raise StateError(f"no EGM feedback from both arms within {wait_s} s (is the controller running?)")
+        for arm, g in self.grippers.items():
+            if not g.wait_ready(max(1.0, end - time.monotonic())):
+                raise StateError(f"the {arm.value} gripper gives no heartbeat on the CAN bus")
+
+    def close(self) -> None:
+        for g in self.grippers.values():
+            try:
+                g.shutdown()
+            except TubeError:
+                pass
+        if self.loop is not None:
+            self.loop.close()
+
+    # -- state --------------------------------------------------------------------------------
+    def joint_state_msg(self) -> Any:
+        """The arms' measured joints as ``sensor_msgs/JointState`` (14 arm joints, chain order)."""
+        from tube_common.robot import ARM_JOINT_NAMES
+
+        names, pos = [], []
+        for arm in Arm:
+            snap = self.loop.snapshot(arm)
+            names += list(ARM_JOINT_NAMES[arm])
+            pos += list(snap.feedback_q_rad)
+        return self._joint_state_cls(name=names, position=pos)
+
+    def joint_positions(self) -> dict[Arm, tuple[float, ...]]:
+        return {arm: tuple(self.loop.snapshot(arm).feedback_q_rad) for arm in Arm}
+
+    # -- moves --------------------------------------------------------------------------------
+    def execute(self, move: MovePlan, cancel: threading.Event) -> StepOutcome:
+        """Run one move; a cancel stops the moving arm safely (ruckig stop) and fails the move."""
+        with self._lock:
+            done = threading.Event()
+
+            def watch() -> None:
+                while not done.wait(0.02):
+                    if cancel.is_set():
+                        self.loop.stop(move.arm)
+                        return
+
+            watcher = threading.Thread(target=watch, daemon=True)
+            watcher.start()
+            try:
+                out = self.mx.execute(move)
+            finally:
+                done.set()
+                watcher.join()
+            self._last = (move, out)
+        if out.success:
+            return StepOutcome(True)
+        if cancel.is_set():
+            return StepOutcome(False, "cancelled", "cancelled by the operator", out.failed_step or "")
+        name = out.fault.name.value if out.fault is not None else "step_failed"
+        return StepOutcome(False, name, out.reason, out.failed_step or "")
+
+    def _restart_sessions(self) -> str:
+        for arm in Arm:
+            snap = self.loop.snapshot(arm)
+            if not snap.states_ok or snap.faults:
+                resp = self._restart(arm=arm.value)
+                if not resp.ok:
+                    return f"EGM restart of the {arm.value} arm failed: {resp.message}"
+        time.sleep(0.1)  # a few cycles of the new session
+        for arm in Arm:
+            if not self.mx.recover(arm, timeout_s=2.0):
+                faults = ", ".join(f.name.value for f in self.loop.snapshot(arm).faults)
+                return f"the {arm.value} arm's faults do not clear ({faults})"
+        return ""
+
+    def _path(self, arm: Arm, name: str, waypoints: Sequence[Sequence[float]]) -> str:
+        if len(waypoints) < 2:
+            return ""
+        out = self.mx._run((JointPathStep(name=name, arm=arm, waypoints_rad=tuple(map(tuple, waypoints)),
+                                          linear=True),))
+        return "" if out.success else f"{name}: {out.reason}"
+
+    def _gripper(self, arm: Arm, width_m: float) -> str:
+        g = self.grippers[arm]
+        st = g.status()
+        if st.fault is not None:
+            g.clear_fault()
+        res = g.open(width_m)
+        self.mx.holding[arm] = False
+        return "" if res.ok else f"opening the {arm.value} gripper: {res.reason}"
+
+    def recover(self) -> tuple[bool, str]:
+        """Bring the robot to a known, safe state after a failed move (see the module docstring)."""
+        with self._lock:
+            why = self._restart_sessions()
+            if why:
+                return False, why
+            if self._last is not None and not self._last[1].success:
+                move, out = self._last
+                why = self._retreat(move, out)
+                if why:
+                    return False, why
+                self._last = None
+            for arm in Arm:
+                if self.mx.holding.get(arm):
+                    return False, f"the {arm.value} arm still holds a tube and has no way back"
+                q = self.loop.snapshot(arm).feedback_q_rad
+                if np.max(np.abs(np.asarray(q) - np.asarray(self._home[arm]))) > 0.005:
+                    res = self.mx.move_to(arm, self._home[arm])
+                    if not res.success:
+                        return False, f"{arm.value} arm home: {res.reason}"
+            return True, "EGM running, grippers ready, both arms home"
+
+    def _retreat(self, move: MovePlan, out: Any) -> str:
+        arm = move.arm
+        q_now = self.loop.snapshot(arm).feedback_q_rad
+        steps = list(move.steps)
+        names = [s.name for s in steps]
+        failed = out.failed_step or ""
+        idx = names.index(failed) if failed in names else len(steps) - 1
+        open_w = next((s.width_m for s in steps if isinstance(s, GripperStep) and s.command == "open"), 0.03)
+        holding = bool(self.mx.holding.get(arm))
+        if holding and failed in _IN_PLACE:
+            why = self._gripper(arm, open_w)
+            if why:
+                return why
+            down = next((s for s in steps if s.name == "descend_place" and isinstance(s, JointPathStep)), None)
+            return self._path(arm, "retreat", reverse_path_to(q_now, down.waypoints_rad)) if down else ""
+        if holding:
+            # Retrace every joint path since the grip, back to the grip pose in the source hole.
+            grip_i = next((i for i, s in enumerate(steps) if isinstance(s, GripperStep) and s.command == "grip"), None)
+            if grip_i is None or grip_i >= idx:
+                return self._gripper(arm, open_w)
+            back: list[tuple[float, ...]] = []
+            for i in range(idx, grip_i, -1):
+                s = steps[i]
+                if not isinstance(s, JointPathStep):
+                    continue
+                seg = reverse_path_to(q_now, s.waypoints_rad) if i == idx else [tuple(w) for w in reversed(s.waypoints_rad)]
+                back += seg if not back else seg[1:] if np.allclose(seg[0], back[-1], atol=1e-6) else seg
+            why = self._path(arm, "return_to_source", back)
+            if why:
+                return why
+            why = self._gripper(arm, open_w)
+            if why:
+                return why
+            down = next((s for s in steps if s.name == "descend_pick" and isinstance(s, JointPathStep)), None)
+            if down is None:
+                return ""
+            q_grip = self.loop.snapshot(arm).feedback_q_rad
+            return self._path(arm, "retreat", reverse_path_to(q_grip, down.waypoints_rad))
+        if failed in _NEAR_RACK:
+            down = next((s for s in steps if s.name == "descend_pick" and isinstance(s, JointPathStep)), None)
+            if down is not None:
+                return self._path(arm, "retreat", reverse_path_to(q_now, down.waypoints_rad))
+        return ""
+
+
+def build_executor() -> CellExecutor:
+    """The executor of this cell from configuration (validated here, once).
+
+    Raises:
+        ConfigError: a configuration file is invalid (the message names the key).
+    """
+    from tube_exec.exec_config import load_egm_config, load_executive_config
+    from tube_exec.gripper.config import load_gripper_config
+    from yumi_sim.robot_config import load_robot_config
+
+    egm = load_egm_config()
+    robot = load_robot_config()
+    return CellExecutor(egm.sensor_ports, robot.home_rad, load_executive_config(), load_gripper_config(),
+                        host=egm.sensor_host)
