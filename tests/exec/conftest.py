@@ -42,8 +42,9 @@ class FakeClock:
 
 
 class Rig:
-    def __init__(self, world, arms=tuple(Arm), egm_overrides=None, exec_overrides=None):
+    def __init__(self, world, arms=tuple(Arm), egm_overrides=None, exec_overrides=None, components=()):
         self.world = world
+        self.components = list(components)  # more cell components: tick(sim_time_s) after the step
         egm = load_egm_config()
         if egm_overrides:
             egm = dataclasses.replace(egm, controller=dataclasses.replace(egm.controller, **egm_overrides))
@@ -71,6 +72,8 @@ class Rig:
             t = self.world.sim_time_s
             for c in self.controllers.values():
                 c.tick(t)
+            for comp in self.components:
+                comp.tick(t)
             self.clock.t = 100.0 + t
             self.loop.poll_once(wait_s if not any(c.sending for c in self.controllers.values()) else 0.05)
             for arm in self.feedback:  # what the executive received over EGM
