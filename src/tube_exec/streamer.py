@@ -18,8 +18,9 @@ its acceleration limit, by up to 0.4 rad, and stretches the motion by up to 70 %
 (docs/executive.md). Streaming the pre-smoothed samples is exact and as fast as TOPP-RA's
 optimum plus the smoothing window.
 
-Nothing here allocates our own objects, logs or blocks per tick; a ruckig error during a stop
-becomes an immediate hold and is counted.
+Per tick nothing here logs, blocks or creates buffers (the reference arrays and ruckig's input
+and output are preallocated; numpy and the binding make small temporaries); a ruckig error
+during a stop becomes an immediate hold and is counted.
 """
 
 from __future__ import annotations

@@ -161,7 +161,7 @@ def test_fuzzed_datagrams_never_crash_either_decoder():
     robot = rc.encode(seqno=7, tm_ms=28, feedback_q_rad=[0.1] * 7, feedback_time_s=1.5,
                       planned_q_rad=[0.2] * 7, motor=1, mci=3, rapid=2)
     sensor = sc.encode(seqno=7, tm_ms=28, q_rad=[0.1] * 7, dq_rad_s=[0.0] * 7)
-    n = 50_000  # per decoder: 10^5 datagrams in all
+    n = 100_000  # per decoder, half random, half mutated
     ok_r, err_r = _fuzz(rc.decode_into_self, robot, n, seed=1)
     ok_s, err_s = _fuzz(sc.decode_into_self, sensor, n, seed=2)
     assert ok_r + err_r == n and ok_s + err_s == n

@@ -206,3 +206,29 @@ def test_motor_supervision_collision_stop(setup, how):
     step(world, c)
     f = s.read()
     assert f.seqno == 0 and f.mci == MciState.RUNNING and not f.collision_triggered
+
+
+def test_delay_hook_holds_messages_back_in_sim_time(setup):
+    world, c, s = setup
+    c.delay_s = 0.012  # three cycles
+    for _ in range(3):
+        step(world, c)
+    assert s.read_all() == []
+    step(world, c)
+    frames = s.read_all()
+    assert [f.seqno for f in frames] == [0]
+    c.delay_s = 0.0  # what is in flight keeps its delay; nothing is lost or reordered
+    got = []
+    for _ in range(4):
+        step(world, c)
+        got += [f.seqno for f in s.read_all()]
+    assert got == list(range(1, c.seqno))  # every message since, in order
+
+
+def test_drop_hook_loses_outgoing_datagrams_and_seqno_shows_the_gap(setup):
+    world, c, s = setup
+    c.drop_packets(2, incoming=False)
+    for _ in range(4):
+        step(world, c)
+    assert [f.seqno for f in s.read_all()] == [2, 3]
+    assert c.dropped_datagrams == 2
