@@ -43,6 +43,7 @@ sys.path[:0] = [str(ROOT / "src"), str(ROOT / "tests" / "exec")]
 from tube_common.plan import Arm  # noqa: E402
 
 DT = 0.004
+LONG_S = 0.8  # [s] moves at least this long (TOPP-RA optimum) are reported apart
 
 
 def _free_port() -> int:
@@ -232,8 +233,8 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
                 time.sleep(0.01)
                 continue
             goal = home[arm].copy()
-            goal[0] += sign * rng.uniform(0.0, 0.5)  # outwards: the arms stay apart
-            goal[[3, 4, 5, 6]] += rng.uniform(-0.4, 0.4, 4)
+            goal[0] += sign * rng.uniform(0.0, 0.7)  # outwards: the arms stay apart
+            goal[[3, 4, 5, 6]] += rng.uniform(-0.5, 0.5, 4)
             goal = np.clip(goal, limits[arm].lower_rad + 0.05, limits[arm].upper_rad - 0.05)
             out = ex.move_to(arm, goal, name="bench")
             r = results[arm]
@@ -241,6 +242,7 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
                 rec = out.steps[0]
                 r["ratios"].append(rec.duration_s / rec.optimal_s)
                 r.setdefault("streamed", []).append(rec.streamed_s / rec.optimal_s)
+                r.setdefault("optimal", []).append(rec.optimal_s)
                 r["toppra"].append(rec.timing_s)
                 r["moves"] += 1
             else:
@@ -363,6 +365,8 @@ def row(case: dict) -> str:
     ratios = np.concatenate([np.array(r["ratios"]) for r in ex["results"].values()] or [np.zeros(0)])
     toppra = np.concatenate([np.array(r["toppra"]) for r in ex["results"].values()]) * 1e3
     streamed = np.concatenate([np.array(r.get("streamed", [])) for r in ex["results"].values()])
+    optimal = np.concatenate([np.array(r.get("optimal", [])) for r in ex["results"].values()])
+    long_ = ratios[optimal >= LONG_S] if optimal.size == ratios.size else np.zeros(0)
     moves = sum(r["moves"] for r in ex["results"].values())
     faults = [f for r in ex["results"].values() for f in r["faults"]]
     stale = sum(ctrl["stale"].values())
@@ -375,7 +379,8 @@ def row(case: dict) -> str:
     return (f"| {case['name']} | {pct(reply, 50):.3f} / {pct(reply, 99):.3f} / {reply.max() if reply.size else float('nan'):.2f} "
             f"| {stale} ({100.0 * stale / max(total, 1):.3f} %) | {pct(toppra, 50):.1f} / {toppra.max() if toppra.size else float('nan'):.1f} "
             f"| {pct(rk, 50):.0f} / {pct(rk, 99):.0f} | {ratios.mean() if ratios.size else float('nan'):.3f} / "
-            f"{ratios.max() if ratios.size else float('nan'):.3f} | {streamed.mean() if streamed.size else float('nan'):.3f} | {moves} | {len(faults)}{(' ' + ','.join(sorted(set(faults)))) if faults else ''} "
+            f"{ratios.max() if ratios.size else float('nan'):.3f} | {long_.mean() if long_.size else float('nan'):.3f} ({long_.size}) "
+            f"| {streamed.mean() if streamed.size else float('nan'):.3f} | {moves} | {len(faults)}{(' ' + ','.join(sorted(set(faults)))) if faults else ''} "
             f"| {ctrl['late_ticks']} |")
 
 
@@ -410,8 +415,9 @@ def main(argv=None) -> int:
           f"load average {os.getloadavg()[0]:.1f} at start, "
           f"world {args.world}, {args.seconds:.0f} s per case, both arms streaming, rospy-like load threads")
     print("| case | reply latency p50 / p99 / max [ms] | stale cycles | TOPP-RA p50 / max [ms] | ruckig stop p50 / p99 [us] "
-          "| executed / optimum mean / max | streamed / optimum mean | moves | faults | late controller ticks |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| executed / optimum mean / max | same, moves with optimum >= 0.8 s (n) | streamed / optimum mean | moves | faults "
+          "| late controller ticks |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, kw in cases:
         case = run_case(name, args.seconds, args.world, **kw)
         print(row(case), flush=True)
