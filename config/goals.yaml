@@ -8,6 +8,12 @@ default: |                 # the goal of config/scenes/default.yaml
   1 1 . . 2 2 . . 3 3
   1 1 . . 2 2 . . 3 3
   1 1 . . 2 2 . . 3 3
+small: |                   # the goal of config/scenes/small.yaml
+  1 1 . . . . . . 2 2
+  1 1 . . . . . . 2 2
+  1 1 . . . . . . 2 2
+  1 1 . . . . . . 2 2
+  1 1 . . . . . . 2 2
 columns_5x10: |
   1 1 1 . . . 2 2 . 3
   1 1 1 . . . 2 2 . 3

@@ -34,8 +34,11 @@ ARM_JOINTS_R = (
 #: Left arm: identical except joint 1's origin.
 JOINT1_L = ((0.05355, 0.07250, 0.41492), (0.9781, -0.5716, 2.3180))
 
-#: Estimated motor torque limits per chain joint [N m] (not published; used as sim motor max force).
-EFFORT_NM = (42.0, 42.0, 24.0, 24.0, 12.0, 8.0, 8.0)
+#: Estimated motor torque limits per chain joint [N m] (not published; used as sim motor max force
+#: and, times config/egm.yaml's torque_fraction, as the motor-supervision threshold). Chosen so that
+#: the planned motions at robot.yaml's accelerations need at most ~65 % of them: measured peaks on
+#: the small scene's plan were 50, 77, 68, 21, 3.4, 2.8, 0.2 N m with the simulator's PD servo.
+EFFORT_NM = (110.0, 120.0, 105.0, 45.0, 15.0, 10.0, 8.0)
 #: Estimated link masses [kg], link_1 .. link_7 (the original model's 2 kg placeholders, refined).
 LINK_MASS_KG = (1.8, 1.6, 1.3, 1.1, 0.9, 0.6, 0.3)
 #: Link radii of the collision capsules [m], sized to the real YuMi links (estimates from drawings).

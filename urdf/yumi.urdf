@@ -60,7 +60,7 @@
     <child link="yumi_link_1_l"/>
     <origin xyz="0.05355 0.0725 0.41492" rpy="0.9781 -0.5716 2.318"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.94088" upper="2.94088" velocity="3.14159" effort="42"/>
+    <limit lower="-2.94088" upper="2.94088" velocity="3.14159" effort="110"/>
   </joint>
   <link name="yumi_link_1_l">
     <inertial>  <!-- estimate -->
@@ -101,7 +101,7 @@
     <child link="yumi_link_2_l"/>
     <origin xyz="0.03 0 0.1" rpy="1.5708 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.50455" upper="0.75922" velocity="3.14159" effort="42"/>
+    <limit lower="-2.50455" upper="0.75922" velocity="3.14159" effort="120"/>
   </joint>
   <link name="yumi_link_2_l">
     <inertial>  <!-- estimate -->
@@ -142,7 +142,7 @@
     <child link="yumi_link_3_l"/>
     <origin xyz="-0.03 0.17283 0" rpy="-1.5708 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.94088" upper="2.94088" velocity="3.14159" effort="24"/>
+    <limit lower="-2.94088" upper="2.94088" velocity="3.14159" effort="105"/>
   </joint>
   <link name="yumi_link_3_l">
     <inertial>  <!-- estimate -->
@@ -183,7 +183,7 @@
     <child link="yumi_link_4_l"/>
     <origin xyz="-0.04188 0 0.07873" rpy="1.5708 -1.5708 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.15548" upper="1.39626" velocity="3.14159" effort="24"/>
+    <limit lower="-2.15548" upper="1.39626" velocity="3.14159" effort="45"/>
   </joint>
   <link name="yumi_link_4_l">
     <inertial>  <!-- estimate -->
@@ -224,7 +224,7 @@
     <child link="yumi_link_5_l"/>
     <origin xyz="0.0405 0.16461 0" rpy="-1.5708 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-5.06145" upper="5.06145" velocity="6.98132" effort="12"/>
+    <limit lower="-5.06145" upper="5.06145" velocity="6.98132" effort="15"/>
   </joint>
   <link name="yumi_link_5_l">
     <inertial>  <!-- estimate -->
@@ -265,7 +265,7 @@
     <child link="yumi_link_6_l"/>
     <origin xyz="-0.027 0 0.10039" rpy="1.5708 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.53589" upper="2.40855" velocity="6.98132" effort="8"/>
+    <limit lower="-1.53589" upper="2.40855" velocity="6.98132" effort="10"/>
   </joint>
   <link name="yumi_link_6_l">
     <inertial>  <!-- estimate -->
@@ -423,7 +423,7 @@
     <child link="yumi_link_1_r"/>
     <origin xyz="0.05355 -0.0725 0.41492" rpy="-0.9795 -0.5682 -2.3155"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.94088" upper="2.94088" velocity="3.14159" effort="42"/>
+    <limit lower="-2.94088" upper="2.94088" velocity="3.14159" effort="110"/>
   </joint>
   <link name="yumi_link_1_r">
     <inertial>  <!-- estimate -->
@@ -464,7 +464,7 @@
     <child link="yumi_link_2_r"/>
     <origin xyz="0.03 0 0.1" rpy="1.5708 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.50455" upper="0.75922" velocity="3.14159" effort="42"/>
+    <limit lower="-2.50455" upper="0.75922" velocity="3.14159" effort="120"/>
   </joint>
   <link name="yumi_link_2_r">
     <inertial>  <!-- estimate -->
@@ -505,7 +505,7 @@
     <child link="yumi_link_3_r"/>
     <origin xyz="-0.03 0.17283 0" rpy="-1.5708 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.94088" upper="2.94088" velocity="3.14159" effort="24"/>
+    <limit lower="-2.94088" upper="2.94088" velocity="3.14159" effort="105"/>
   </joint>
   <link name="yumi_link_3_r">
     <inertial>  <!-- estimate -->
@@ -546,7 +546,7 @@
     <child link="yumi_link_4_r"/>
     <origin xyz="-0.04188 0 0.07873" rpy="1.5708 -1.5708 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.15548" upper="1.39626" velocity="3.14159" effort="24"/>
+    <limit lower="-2.15548" upper="1.39626" velocity="3.14159" effort="45"/>
   </joint>
   <link name="yumi_link_4_r">
     <inertial>  <!-- estimate -->
@@ -587,7 +587,7 @@
     <child link="yumi_link_5_r"/>
     <origin xyz="0.0405 0.16461 0" rpy="-1.5708 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-5.06145" upper="5.06145" velocity="6.98132" effort="12"/>
+    <limit lower="-5.06145" upper="5.06145" velocity="6.98132" effort="15"/>
   </joint>
   <link name="yumi_link_5_r">
     <inertial>  <!-- estimate -->
@@ -628,7 +628,7 @@
     <child link="yumi_link_6_r"/>
     <origin xyz="-0.027 0 0.10039" rpy="1.5708 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.53589" upper="2.40855" velocity="6.98132" effort="8"/>
+    <limit lower="-1.53589" upper="2.40855" velocity="6.98132" effort="10"/>
   </joint>
   <link name="yumi_link_6_r">
     <inertial>  <!-- estimate -->
