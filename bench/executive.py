@@ -188,7 +188,8 @@ def ruckig_stop_times(n: int = 2000) -> np.ndarray:
     return out
 
 
-def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, load: bool, structure: str) -> None:
+def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, load: bool, structure: str,
+                   reach=(0.5, 0.4)) -> None:
     """The executive: the loop (a thread here, or its own process) + one MoveExecutor thread per
     arm, random moves back to back, with rospy-like threads in this process."""
     import dataclasses
@@ -233,8 +234,8 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
                 time.sleep(0.01)
                 continue
             goal = home[arm].copy()
-            goal[0] += sign * rng.uniform(0.0, 0.7)  # outwards: the arms stay apart
-            goal[[3, 4, 5, 6]] += rng.uniform(-0.5, 0.5, 4)
+            goal[0] += sign * rng.uniform(0.0, reach[0])  # outwards: the arms stay apart
+            goal[[3, 4, 5, 6]] += rng.uniform(-reach[1], reach[1], 4)
             goal = np.clip(goal, limits[arm].lower_rad + 0.05, limits[arm].upper_rad - 0.05)
             out = ex.move_to(arm, goal, name="bench")
             r = results[arm]
@@ -321,7 +322,8 @@ def gil_table(seconds: float) -> None:
 
 
 # ------------------------------------------------------------------------------- driver
-def run_case(name: str, seconds: float, world: str, *, busy: bool, switch_interval_s: float, structure: str) -> dict:
+def run_case(name: str, seconds: float, world: str, *, busy: bool, switch_interval_s: float, structure: str,
+             reach=(0.5, 0.4)) -> dict:
     ctx = mp.get_context("spawn")
     ports = {arm: _free_port() for arm in Arm}
     c_parent, c_child = ctx.Pipe()
@@ -333,8 +335,8 @@ def run_case(name: str, seconds: float, world: str, *, busy: bool, switch_interv
     try:
         assert c_parent.recv() == "ready"
         e_parent, e_child = mp.Pipe()
-        e_thread = threading.Thread(target=executive_main, args=(e_child, ports, seconds, switch_interval_s, True, structure),
-                                    daemon=True)
+        e_thread = threading.Thread(target=executive_main,
+                                    args=(e_child, ports, seconds, switch_interval_s, True, structure, reach), daemon=True)
         e_thread.start()
         assert e_parent.recv() == "ready"
         if busy:
@@ -390,6 +392,8 @@ def main(argv=None) -> int:
     ap.add_argument("--world", choices=("pybullet", "kinematic"), default="pybullet")
     ap.add_argument("--compare", action="store_true", help="also the 5 ms switch interval and the own-process loop")
     ap.add_argument("--verbose", action="store_true", help="print the cause of every fault")
+    ap.add_argument("--large", action="store_true",
+                    help="larger random moves (joint 1 up to 0.7 rad, wrist joints +-0.5 rad) instead of 0.5 / 0.4")
     ap.add_argument("--gil", action="store_true", help="only the GIL probe table (a SCHED_FIFO thread's wake-up delay)")
     args = ap.parse_args(argv)
     if args.seconds <= 0:
@@ -419,7 +423,7 @@ def main(argv=None) -> int:
           "| late controller ticks |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, kw in cases:
-        case = run_case(name, args.seconds, args.world, **kw)
+        case = run_case(name, args.seconds, args.world, reach=(0.7, 0.5) if args.large else (0.5, 0.4), **kw)
         print(row(case), flush=True)
         if args.verbose:
             for arm, r in case["ex"]["results"].items():
