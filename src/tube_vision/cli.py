@@ -135,7 +135,6 @@ def _cmd_scan(args: argparse.Namespace) -> int:
 
 
 def _render_scene(args: argparse.Namespace, cfg, sensor):
-    from tube_vision.geometry import make_transform
     from tube_vision.synthetic import RackPlacement, SyntheticCell
     from yumi_sim.phoxi import PhoxiSim
     from yumi_sim.scene import default_scene_path, load_scene

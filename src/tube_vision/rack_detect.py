@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 
 from tube_common.config import RackType
 from tube_vision.config import VisionConfig
-from tube_vision.geometry import invert_transform, make_transform, transform_points, wrap_angle, yaw_of
+from tube_vision.geometry import invert_transform, make_transform, wrap_angle, yaw_of
 
 __all__ = [
     "DetectStatus",

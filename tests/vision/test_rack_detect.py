@@ -11,7 +11,6 @@ import pytest
 
 from tube_vision.geometry import make_transform, pose_error, transform_points, wrap_angle, yaw_of
 from tube_vision.rack_detect import DetectStatus, detect_racks, estimate_table_z, rack_top_template
-from tube_vision.synthetic import SyntheticCell
 from yumi_sim.phoxi import PhoxiSim
 
 from conftest import placement, scan_world
