@@ -1,7 +1,7 @@
 # Combined task and motion planner (tube_planner_daemon). Units in the key names and comments.
 grasps:
-  n_yaw: 8                    # yaw angles about the tube axis, evenly over a full turn
-  height_offsets_m: [0.0, -0.006]   # [m] finger-centre offsets from the tube's nominal grasp height
+  n_yaw: 12                   # yaw angles about the tube axis, evenly over a full turn
+  height_offsets_m: [0.0, 0.004, -0.006]   # [m] finger-centre offsets from the tube's nominal grasp height (+ up)
   tilts_deg: [0.0, 12.0, -12.0]     # [deg] approach tilt about the finger closing axis
   clearance_m: 0.004          # [m] finger opening beyond the tube diameter, per side
   grip_force_n: 8.0           # [N] grip force
@@ -11,7 +11,7 @@ motion:
   max_tilt_deg: 15.0          # [deg] held tube axis from vertical during transit, at most
   check_step_rad: 0.02        # [rad] largest joint step of the fine re-check of every path
   ompl_planner: RRTConnect    # [RRTConnect|RRT]
-  ompl_time_s: 1.0            # [s] OMPL time budget per configuration pair
+  ompl_time_s: 0.5            # [s] OMPL time budget per configuration pair
   ompl_range_rad: 0.3         # [rad] RRT step length in joint space
   max_config_pairs: 3         # configuration pairs tried per move before it counts as failed
   simplify_time_s: 0.2        # [s] OMPL path simplification budget
@@ -23,7 +23,7 @@ ik:
   restarts: 3                 # random restarts after the seeded start
   damping: 1.0e-4             # LM damping added to J J^T
 effort:
-  max_task_plans: 25          # TP attempts before the planner gives up
+  max_task_plans: 40          # TP attempts before the planner gives up
   task_timeout_s: 10.0        # [s] per task planning call
   total_timeout_s: 120.0      # [s] whole combined planning call
   seed: 7                     # seed of every random draw (IK restarts, OMPL)

@@ -26,7 +26,7 @@ from tube_common.config import TubeType
 from tube_common.errors import StateError
 from tube_common.plan import Arm, GraspSpec, GripperStep, HoleRef, JointPathStep, MovePlan, Step, move_plan_to_dict
 from tube_planner_daemon.exploration import ExplorationRecord
-from tube_planner_daemon.grasp_reasoning import ConfigPair, GraspReasoning, reason_grasps
+from tube_planner_daemon.grasp_reasoning import ConfigPair, GraspReasoning, grip_width_m, reason_grasps
 from tube_planner_daemon.grasps import GraspCandidate, T_tube_tcp, load_grasp_table
 from tube_planner_daemon.kinematics import ArmKinematics, load_arm_kinematics
 from tube_planner_daemon.motion import ArmMotion
@@ -246,7 +246,8 @@ class CombinedPlanner:
             self.world.set_arm(arm, q[arm])
             t1 = time.perf_counter()
             gr = reason_grasps(self.world, self.kin[arm], cands, tube, move.src, move.dst, occ,
-                               self.ready[arm], self.cfg.ik, self.rng, self.cfg.motion.max_config_pairs)
+                               self.ready[arm], self.cfg.ik, self.rng, self.cfg.motion.max_config_pairs,
+                               prior=reasonings[-1] if reasonings else None)
             gr_time += time.perf_counter() - t1
             mp_time += t1 - t0
             reasonings.append(gr)
@@ -315,7 +316,7 @@ class CombinedPlanner:
                 return None, f"descend_pick: {why}", None, {}
             # Tube in hand: fingers closed on it, the tube follows the TCP.
             world.set_tubes(occ_mid)
-            world.set_gripper(arm, tube.diameter_m)
+            world.set_gripper(arm, grip_width_m(tube))
             world.attach(arm, tube, T_tcp_tube)
             why = motion.check_path(arm, up_pick_wp, tube_axis_tcp)
             if why:
@@ -346,7 +347,7 @@ class CombinedPlanner:
             GripperStep("open", arm, "open", g_pick.width_m),
             JointPathStep("approach", arm, approach.waypoints_rad),
             JointPathStep("descend_pick", arm, tup(up_pick_wp[::-1]), linear=True),
-            GripperStep("grip", arm, "grip", tube.diameter_m, self.cfg.grasps.grip_force_n, expect_object=True),
+            GripperStep("grip", arm, "grip", grip_width_m(tube), self.cfg.grasps.grip_force_n, expect_object=True),
             JointPathStep("lift", arm, tup(up_pick_wp), linear=True),
             JointPathStep("transit", arm, transit.waypoints_rad),
             JointPathStep("descend_place", arm, tup(up_place_wp[::-1]), linear=True),
@@ -398,6 +399,9 @@ class CombinedPlanner:
             raise StateError(f"arm policy {arm_policy!r} is not one of {', '.join(ARM_POLICIES)}")
         t0 = time.perf_counter()
         eff = self.cfg.effort
+        # Same request, same grasp reasoning: the IK restarts are re-seeded per call.
+        self.rng = np.random.default_rng(eff.seed)
+        self.motion.rng = np.random.default_rng(eff.seed + 1)
         wm = weight_map if weight_map is not None else WeightMap()
         record = ExplorationRecord()
         q = {arm: tuple(float(v) for v in (q_start or self.home)[arm]) for arm in Arm}
@@ -409,6 +413,7 @@ class CombinedPlanner:
         lower_bound = state.misplaced()
         last_failure = ""
         remaining: tuple[TaskMove, ...] = ()
+        failed: dict[tuple[TaskState, TaskMove], int] = {}
 
         def result(status: str, reason: str) -> CombinedResult:
             return CombinedResult(status, reason, tuple(moves), remaining, state, dict(q), record.to_dict(),
@@ -440,6 +445,21 @@ class CombinedPlanner:
                     return result("solved", f"incremental: {len(moves)} move(s) planned, {len(remaining)} left")
                 if time.perf_counter() - t0 > eff.total_timeout_s:
                     return result("timeout", f"combined planning exceeded {eff.total_timeout_s:.0f} s")
+                if (state, move) in failed:
+                    # The task planner proposed a move that already failed in this very state (its
+                    # record did not keep it out): widen the record instead of trying it again.
+                    n = failed[(state, move)]
+                    failed[(state, move)] = n + 1
+                    stage = "place" if n == 1 else "pick"
+                    try:
+                        wm.record_move_failure(state, move, stage)
+                    except StateError:
+                        pass
+                    why = f"already failed in this state; record widened to {stage}"
+                    record.step("GR", j, "failed", 0.0, _move_text(move), arms=[], reason=why)
+                    last_failure = f"{_move_text(move)}: {why}"
+                    replan = True
+                    break
                 out = self.plan_move(state, move, q, arm_policy)
                 reasonings.extend((move, r) for r in out.reasonings)
                 gr_times.append(out.gr_time_s)
@@ -453,6 +473,7 @@ class CombinedPlanner:
                                 reason=out.reason)
                 if out.plan is None:
                     wm.record_move_failure(state, move, out.stage)
+                    failed[(state, move)] = 1
                     last_failure = f"{_move_text(move)}: {out.reason}"
                     replan = True
                     break

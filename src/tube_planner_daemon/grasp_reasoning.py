@@ -25,7 +25,7 @@ from tube_planner_daemon.kinematics import ArmKinematics
 from tube_planner_daemon.planner_config import IKConfig
 from tube_planner_daemon.planning_world import PlanningWorld
 
-__all__ = ["Outcome", "PoseCheck", "ConfigPair", "GraspReasoning", "check_pose", "reason_grasps"]
+__all__ = ["Outcome", "PoseCheck", "ConfigPair", "GraspReasoning", "check_pose", "grip_width_m", "gripper_collisions", "reason_grasps"]
 
 
 class Outcome(str, Enum):
@@ -140,6 +140,7 @@ def check_pose(
     seeds_rad: np.ndarray,
     ik_cfg: IKConfig,
     rng: np.random.Generator,
+    known_collided: Mapping[int, str] | None = None,
 ) -> PoseCheck:
     """Check every candidate grasp of a tube standing in ``hole``.
 
@@ -152,17 +153,29 @@ def check_pose(
         seeds_rad: (7,) or (N, 7) preferred configurations [rad].
         ik_cfg: IK settings.
         rng: seeded generator for IK restarts.
+        known_collided: candidates whose *gripper* already collides with the environment at this
+            pose (found for the other arm: the grippers are identical, so the outcome carries
+            over), with that contact; they are not solved again.
     """
     arm = kin.arm
+    known = dict(known_collided or {})
     world.set_tubes(occupancy)
     T_world_tube = world.hole_pose(hole)
     targets = np.stack([T_world_tube @ T_tube_tcp(c.spec) for c in candidates])
-    results = kin.ik_batch(targets, seeds_rad, ik_cfg, rng)
+    seeds = np.asarray(seeds_rad, dtype=float)
+    if seeds.ndim == 1:
+        seeds = _yaw_seeds(kin, candidates, targets, seeds, ik_cfg, rng)
+    results = kin.ik_batch(targets, seeds, ik_cfg, rng)
     outcomes: list[Outcome] = []
     qs: list[tuple[float, ...] | None] = []
     contacts: list[str] = []
     with world.saved():
-        for cand, res in zip(candidates, results):
+        for i, (cand, res) in enumerate(zip(candidates, results)):
+            if i in known:
+                outcomes.append(Outcome.COLLIDED)
+                qs.append(tuple(float(v) for v in res.q_rad) if res.success else None)
+                contacts.append(known[i])
+                continue
             if not res.success:
                 outcomes.append(Outcome.IK_INFEASIBLE)
                 qs.append(None)
@@ -174,7 +187,71 @@ def check_pose(
             outcomes.append(Outcome.COLLIDED if hit else Outcome.FEASIBLE)
             qs.append(tuple(float(v) for v in res.q_rad))
             contacts.append(str(hit[0]) if hit else "")
+        # Closed on the tube (the tube itself in the hand, out of the world): the finger pads'
+        # corners sweep towards the neighbours while closing.
+        tube = occupancy.get(hole)
+        if tube is not None:
+            world.set_tubes({h: t for h, t in occupancy.items() if h != hole})
+            for i, o in enumerate(outcomes):
+                if o is not Outcome.FEASIBLE:
+                    continue
+                world.set_arm(arm, np.asarray(qs[i]))
+                world.set_gripper(arm, grip_width_m(tube))
+                hit = world.contacts()
+                if hit:
+                    outcomes[i] = Outcome.COLLIDED
+                    contacts[i] = f"closed: {hit[0]}"
+            world.set_tubes(occupancy)
     return PoseCheck(hole=hole, outcomes=tuple(outcomes), q_rad=tuple(qs), contacts=tuple(contacts))
+
+
+_ENV_PREFIXES = ("tube", "rack", "table")
+
+
+def grip_width_m(tube: TubeType) -> float:
+    """Width the fingers close to on a tube [m] (the wider of body and cap)."""
+    return max(tube.diameter_m, tube.cap_diameter_m)
+
+
+def gripper_collisions(check: PoseCheck) -> dict[int, str]:
+    """Candidates of a pose check whose contact is between a gripper link and the environment."""
+    out = {}
+    for i, (o, c) in enumerate(zip(check.outcomes, check.contacts)):
+        if o is not Outcome.COLLIDED or not c:
+            continue
+        a, _, rest = c.removeprefix("closed: ").partition(" <-> ")
+        b = rest.rsplit(" (", 1)[0]
+        if (a.startswith("gripper_") and b.startswith(_ENV_PREFIXES)) or (b.startswith("gripper_") and a.startswith(_ENV_PREFIXES)):
+            out[i] = c
+    return out
+
+
+def _yaw_seeds(kin: ArmKinematics, candidates: Sequence[GraspCandidate], targets: np.ndarray, seed: np.ndarray,
+               ik_cfg: IKConfig, rng: np.random.Generator) -> np.ndarray:
+    """IK seeds per candidate: one solve per ring, then the flange joint turned by the yaw.
+
+    A grasp's yaw about the (vertical) tube axis is a turn of the TCP about its own z axis, which
+    is the last joint's axis: ``q7 = q7(ring's first candidate) - (yaw - its yaw)``.
+    """
+    first: dict[int, int] = {}
+    for i, c in enumerate(candidates):
+        first.setdefault(c.ring, i)
+    idx = list(first.values())
+    base = kin.ik_batch(targets[idx], seed, ik_cfg, rng)
+    solved = {candidates[i].ring: (candidates[i].spec.yaw_rad, r.q_rad) for i, r in zip(idx, base) if r.success}
+    out = np.broadcast_to(seed, (len(candidates), 7)).copy()
+    lo, hi = kin.lower_rad[6], kin.upper_rad[6]
+    for i, c in enumerate(candidates):
+        if c.ring not in solved:
+            continue
+        yaw0, q0 = solved[c.ring]
+        q = q0.copy()
+        v = q0[6] - (c.spec.yaw_rad - yaw0)
+        # Of v and v +- 2 pi, the one inside the limits nearest the ring's solution.
+        options = [w for w in (v, v - 2 * np.pi, v + 2 * np.pi) if lo <= w <= hi]
+        q[6] = min(options, key=lambda w: abs(w - q0[6])) if options else float(np.clip(v, lo, hi))
+        out[i] = q
+    return out
 
 
 def reason_grasps(
@@ -189,6 +266,7 @@ def reason_grasps(
     ik_cfg: IKConfig,
     rng: np.random.Generator,
     max_pairs: int,
+    prior: "GraspReasoning | None" = None,
 ) -> GraspReasoning:
     """Grasp reasoning for moving a tube from ``src`` to ``dst`` with one arm.
 
@@ -203,15 +281,24 @@ def reason_grasps(
         ik_cfg: IK settings.
         rng: seeded generator.
         max_pairs: at most this many configuration pairs are returned.
+        prior: the other arm's reasoning for the same move; its gripper-only collisions carry over.
     """
     t0 = time.perf_counter()
     after = dict(occupancy_before)
     after.pop(src, None)
     after[dst] = tube
-    pick = check_pose(world, kin, candidates, src, occupancy_before, np.asarray(seed_rad, dtype=float), ik_cfg, rng)
+    pick = check_pose(world, kin, candidates, src, occupancy_before, np.asarray(seed_rad, dtype=float), ik_cfg, rng,
+                      gripper_collisions(prior.pick) if prior is not None else None)
+    if not pick.feasible_ids():
+        # Nothing to carry: the place pose is not examined (its outcomes stay unknown).
+        place = PoseCheck(hole=dst, outcomes=(), q_rad=(), contacts=())
+        world.set_tubes(occupancy_before)
+        return GraspReasoning(arm=kin.arm, tube_type=tube.name, pick=pick, place=place, pairs=(),
+                              time_s=time.perf_counter() - t0, n_common=0)
     # Place seeds: the pick solution of the same candidate keeps the wrist where it was.
     seeds = np.array([q if q is not None else tuple(seed_rad) for q in pick.q_rad], dtype=float)
-    place = check_pose(world, kin, candidates, dst, after, seeds, ik_cfg, rng)
+    place = check_pose(world, kin, candidates, dst, after, seeds, ik_cfg, rng,
+                       gripper_collisions(prior.place) if prior is not None else None)
     world.set_tubes(occupancy_before)
     pairs: list[ConfigPair] = []
     place_ok = place.feasible_ids()

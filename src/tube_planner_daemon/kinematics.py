@@ -125,6 +125,9 @@ class ArmKinematics:
         self.tip_link = tip_link
         for a in (self._fixed, self._axes, self.lower_rad, self.upper_rad):
             a.setflags(write=False)
+        # Fast path when every axis is +z or -z (the YuMi's URDF): the sign per joint.
+        zs = self._axes[:, 2]
+        self._z_sign = zs.copy() if np.allclose(np.abs(zs), 1.0) and np.allclose(self._axes[:, :2], 0.0) else None
         if np.any(self.lower_rad >= self.upper_rad):
             raise ConfigError(f"kinematics.{arm.value}", "a joint's lower limit is not below its upper limit")
 
@@ -141,17 +144,36 @@ class ArmKinematics:
         """
         q = np.atleast_2d(np.asarray(q_rad, dtype=float))
         n = q.shape[0]
-        T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        T = np.broadcast_to(self._fixed[0], (n, 4, 4)).copy()
         axes_w = np.empty((n, 7, 3)) if with_joints else None
         origins_w = np.empty((n, 7, 3)) if with_joints else None
-        J = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
-        for i in range(7):
-            T = T @ self._fixed[i]
-            if with_joints:
-                axes_w[:, i] = T[:, :3, :3] @ self._axes[i]
-                origins_w[:, i] = T[:, :3, 3]
-            J[:, :3, :3] = _axis_rotations(self._axes[i], q[:, i])
-            T = T @ J
+        if self._z_sign is not None:
+            # Every joint turns about its local +-z: T @ Rz(q) only mixes the first two columns.
+            qs = q * self._z_sign
+            c = np.cos(qs)
+            s_ = np.sin(qs)
+            for i in range(7):
+                if i:
+                    T = T @ self._fixed[i]
+                if with_joints:
+                    axes_w[:, i] = T[:, :3, 2] * self._z_sign[i]
+                    origins_w[:, i] = T[:, :3, 3]
+                col0 = T[:, :3, 0].copy()
+                col1 = T[:, :3, 1]
+                ci = c[:, i:i + 1]
+                si = s_[:, i:i + 1]
+                T[:, :3, 0] = ci * col0 + si * col1
+                T[:, :3, 1] = ci * col1 - si * col0
+        else:
+            J = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+            for i in range(7):
+                if i:
+                    T = T @ self._fixed[i]
+                if with_joints:
+                    axes_w[:, i] = T[:, :3, :3] @ self._axes[i]
+                    origins_w[:, i] = T[:, :3, 3]
+                J[:, :3, :3] = _axis_rotations(self._axes[i], q[:, i])
+                T = T @ J
         T = T @ self._T_last_tip
         if with_joints:
             return T, axes_w, origins_w
@@ -190,6 +212,8 @@ class ArmKinematics:
         q = np.clip(q0.copy(), self.lower_rad, self.upper_rad)
         active = np.ones(q.shape[0], dtype=bool)
         err = np.zeros((q.shape[0], 6))
+        best = np.full(q.shape[0], np.inf)  # best weighted error so far
+        stall = np.zeros(q.shape[0], dtype=int)  # iterations without a 1 % improvement
         eye6 = np.eye(6)
         it = 0
         for it in range(1, cfg.max_iterations + 1):
@@ -198,8 +222,14 @@ class ArmKinematics:
             e = self._pose_errors(T, T_target[idx])
             err[idx] = e
             done = (np.linalg.norm(e[:, :3], axis=1) < cfg.tolerance_m) & (np.linalg.norm(e[:, 3:], axis=1) < cfg.tolerance_rad)
-            active[idx[done]] = False
-            keep = ~done
+            # A start that stopped improving (stuck at a limit or out of reach) is given up early.
+            w = np.linalg.norm(e[:, :3], axis=1) + 0.1 * np.linalg.norm(e[:, 3:], axis=1)
+            improved = w < 0.99 * best[idx]
+            best[idx] = np.minimum(best[idx], w)
+            stall[idx] = np.where(improved, 0, stall[idx] + 1)
+            stuck = stall[idx] >= 6
+            active[idx[done | stuck]] = False
+            keep = ~(done | stuck)
             if not np.any(keep):
                 break
             idx, J, e = idx[keep], J[keep], e[keep]

@@ -29,7 +29,7 @@ from tube_planner_daemon.planning_world import PlanningWorld
 __all__ = ["MotionResult", "ArmMotion", "TiltConstraint", "interpolate_path", "tilt_of"]
 
 #: Largest joint change allowed between two waypoints of a linear segment [rad].
-LINEAR_MAX_JOINT_STEP_RAD = 0.25
+LINEAR_MAX_JOINT_STEP_RAD = 0.1
 
 
 @dataclass(frozen=True)
@@ -88,11 +88,17 @@ def _make_tilt_constraint_class():
             self.kin = kin
             self.axis_tcp = np.asarray(axis_tcp, dtype=float) / np.linalg.norm(axis_tcp)
             self.max_tilt_rad = float(max_tilt_rad)
+            self._last = None
 
         def _tilt(self, x):
-            T, axes_w, _ = self.kin.fk_batch(np.asarray(x, dtype=float)[None, :], with_joints=True)
+            x = np.array(x, dtype=float)
+            if self._last is not None and np.array_equal(self._last[0], x):
+                return self._last[1]  # OMPL asks for function and jacobian at the same point
+            T, axes_w, _ = self.kin.fk_batch(x[None, :], with_joints=True)
             a = T[0, :3, :3] @ self.axis_tcp
-            return a, axes_w[0], math.acos(max(-1.0, min(1.0, float(a[2]))))
+            out = (a, axes_w[0], math.acos(max(-1.0, min(1.0, float(a[2])))))
+            self._last = (x, out)
+            return out
 
         def function(self, x, out):
             _, _, tilt = self._tilt(x)

@@ -229,6 +229,9 @@ class PlanningWorld:
         self._rack_bodies = {name: self._add_rack(r) for name, r in self.racks.items()}
         self._tube_bodies: dict[HoleRef, int] = {}
         self._tube_types: dict[HoleRef, TubeType] = {}
+        self._pool: dict[str, list[int]] = {}
+        self._spots: dict[int, int] = {}
+        self._held_bodies: dict[tuple[Arm, str], int] = {}
         self._held: tuple[Arm, int, np.ndarray] | None = None
         self.q = {arm: np.asarray(cell.home_rad[arm], dtype=float) for arm in Arm}
         self.width_m = {arm: 0.0 for arm in Arm}
@@ -322,20 +325,37 @@ class PlanningWorld:
             raise SceneError(f"no rack {hole.rack!r}; racks are {', '.join(sorted(self.racks))}")
         return rack.T_world_hole(hole.row, hole.col)
 
+    def _park(self, body: int) -> None:
+        """Move an unused body far away from everything (each body has its own parking spot)."""
+        spot = self._spots.setdefault(body, len(self._spots))
+        self._pb.resetBasePositionAndOrientation(body, [100.0 + 0.5 * spot, 0.0, -50.0], [0, 0, 0, 1],
+                                                 physicsClientId=self._cid)
+
+    def _tube_body(self, tube: TubeType) -> int:
+        """A tube body from the pool of its type (bodies are reused, never removed: pybullet
+        would hand a removed body's id, with its collision filters, to the next new body)."""
+        pool = self._pool.setdefault(tube.name, [])
+        if pool:
+            return pool.pop()
+        return self._static_body(self._tube_shape(tube), translation((0.0, 0.0, -50.0)), "tube")
+
     def set_tubes(self, occupancy: Mapping[HoleRef, TubeType]) -> None:
         """Make the tubes in the world exactly ``occupancy`` (hole -> tube type)."""
         pb, c = self._pb, self._cid
         for hole in list(self._tube_bodies):
             if occupancy.get(hole) != self._tube_types[hole]:
                 body = self._tube_bodies.pop(hole)
-                pb.removeBody(body, physicsClientId=c)
-                self._names.pop(body, None)
-                self._tube_types.pop(hole)
+                self._park(body)
+                self._pool.setdefault(self._tube_types.pop(hole).name, []).append(body)
         for hole, tube in occupancy.items():
             if hole in self._tube_bodies:
                 continue
+            body = self._tube_body(tube)
             T = self.hole_pose(hole) @ translation((0.0, 0.0, tube.height_m / 2))
-            self._tube_bodies[hole] = self._static_body(self._tube_shape(tube), T, f"tube at {hole}")
+            pb.resetBasePositionAndOrientation(body, T[:3, 3].tolist(), matrix_to_quaternion_xyzw(T[:3, :3]),
+                                               physicsClientId=c)
+            self._names[body] = f"tube at {hole}"
+            self._tube_bodies[hole] = body
             self._tube_types[hole] = tube
 
     @property
@@ -362,21 +382,25 @@ class PlanningWorld:
     def attach(self, arm: Arm, tube: TubeType, T_tcp_tube: np.ndarray) -> None:
         """Hold a tube in an arm's gripper at a fixed pose relative to the TCP."""
         self.detach()
-        pb, c = self._pb, self._cid
-        # Slightly slimmer and shorter than the real tube: touching the hole walls or floor while
-        # sliding out along the axis is not a collision.
-        shape = self._tube_shape(tube, shrink_m=0.0008)
-        body = self._static_body(shape, np.eye(4), "held tube", group=_GROUP_HELD, mask=_GROUP_ENV | _GROUP_ROBOT)
-        for link in self._gripper_links[arm]:
-            pb.setCollisionFilterPair(body, self.robot, -1, link, 0, physicsClientId=c)
+        key = (arm, tube.name)
+        body = self._held_bodies.get(key)
+        if body is None:
+            pb, c = self._pb, self._cid
+            # Slightly slimmer and shorter than the real tube: touching the hole walls or floor while
+            # sliding out along the axis is not a collision.
+            shape = self._tube_shape(tube, shrink_m=0.0008)
+            body = self._static_body(shape, translation((0.0, 0.0, -50.0)), f"tube held by the {arm.value} arm",
+                                     group=_GROUP_HELD, mask=_GROUP_ENV | _GROUP_ROBOT)
+            for link in self._gripper_links[arm]:
+                pb.setCollisionFilterPair(body, self.robot, -1, link, 0, physicsClientId=c)
+            self._held_bodies[key] = body
         T_tcp_center = np.asarray(T_tcp_tube) @ translation((0.0, 0.0, tube.height_m / 2))
         self._held = (arm, body, T_tcp_center)
 
     def detach(self) -> None:
-        """Let go of a held tube (it vanishes from the world)."""
+        """Let go of a held tube (it leaves the world)."""
         if self._held is not None:
-            self._pb.removeBody(self._held[1], physicsClientId=self._cid)
-            self._names.pop(self._held[1], None)
+            self._park(self._held[1])
             self._held = None
 
     @property

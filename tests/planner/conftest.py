@@ -58,12 +58,15 @@ def state_of(racks: dict[str, tuple[str, str]]) -> TaskState:
 
 @pytest.fixture(scope="session")
 def default_planned(cell, cfg, tube_types):
-    """The default-like scene planned once for the whole session: (planner, result, start state)."""
+    """A mixed 10-tube scene planned once for the whole session: (planner, result, start state).
+
+    The default scene's goal; tubes of different heights stand apart (a short tube between tall
+    ones cannot be picked with this gripper: its palm hits the tall caps)."""
     from tube_planner_daemon.combined import CombinedPlanner
 
     racks = [rack_at("main", 0.40)]
     state = state_of({"main": (
-        "1.2..3..1.\n.3..1..2..\n2..3..1..3\n..1..2..3.\n...2......",
+        "1.2..3..1.\n..........\n2..3..1..3\n..........\n...2......",
         "11..22..33\n11..22..33\n11..22..33\n11..22..33\n11..22..33",
     )})
     planner = CombinedPlanner(racks, tube_types, cell, cfg)

@@ -31,7 +31,8 @@ def test_default_scene_is_fully_planned(default_planned):
         s = s.apply(TaskMove(m.tube_type, m.from_hole, m.to_hole))
     assert s.is_solved()
     ids = [a["id"] for a in result.exploration["attempts"]]
-    assert ids[0] == "TP1" and "GR1.0" in ids and "MP1.0" in ids
+    assert ids[0] == "TP1" and "GR1.0" in ids
+    assert sum(1 for a in result.exploration["attempts"] if a["kind"] == "MP" and a["outcome"] == "success") == len(result.moves)
 
 
 def test_steps_come_in_the_executive_order(default_planned):
@@ -74,7 +75,7 @@ def test_every_path_is_within_limits_collision_free_and_upright(default_planned,
                 world.set_tubes(occ)
                 for arm in Arm:
                     world.set_arm(arm, q[arm])
-                world.set_gripper(m.arm, tube.diameter_m if held else m.grasp.width_m)
+                world.set_gripper(m.arm, max(tube.diameter_m, tube.cap_diameter_m) if held else m.grasp.width_m)
                 if held:
                     world.attach(m.arm, tube, T_tcp_tube)
                 why = motion.check_path(step.arm, wp, axis if held else None)
