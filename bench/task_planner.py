@@ -7,7 +7,7 @@ at random; and two-rack separations (a 5x10 source rack whose goal keeps type 1,
 time, median ``n_moves / lower_bound``, optimal % (proved), and the failures.
 
 Usage:
-    .venv/bin/python bench/task_planner.py            # full run (a few minutes)
+    .venv/bin/python bench/task_planner.py            # full run (about 10 minutes)
     .venv/bin/python bench/task_planner.py --quick    # fewer instances per size
     .venv/bin/python bench/task_planner.py --optimal --sizes 6,10 --per-size 8
 """
@@ -150,7 +150,7 @@ def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: b
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="8 instances per size instead of 24")
+    ap.add_argument("--quick", action="store_true", help="6 instances per size instead of 12")
     ap.add_argument("--per-size", type=int, default=None, help="instances per size")
     ap.add_argument("--sizes", default="6,10,14,20,25,30,35,40,45", help="comma-separated tube counts")
     ap.add_argument("--seed", type=int, default=3)
@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--optimal", action="store_true", help="benchmark the --optimal mode")
     ap.add_argument("--kinds", default="single,separation", help="single and/or separation")
     args = ap.parse_args(argv)
-    per_size = args.per_size or (8 if args.quick else 24)
+    per_size = args.per_size or (6 if args.quick else 12)
     sizes = [int(s) for s in args.sizes.split(",") if s]
     kinds = [k for k in args.kinds.split(",") if k]
     t0 = time.perf_counter()

@@ -723,8 +723,21 @@ def _hill_climb(  # type: ignore[no-untyped-def]
     return plan
 
 
-def _best_first(start: TaskState, exp: _Expander, w: float, tick: Any, counts: dict[str, int]):  # type: ignore[no-untyped-def]
-    """Stage 2 of :func:`_search_fast`: complete weighted best-first search; None if the space is exhausted."""
+def _best_first(  # type: ignore[no-untyped-def]
+    start: TaskState,
+    exp: _Expander,
+    w: float,
+    tick: Any,
+    counts: dict[str, int],
+    *,
+    until_m: int = 1,
+    max_expanded: int | None = None,
+    avoid: set[bytes] | None = None,
+):
+    """Weighted best-first search (priority ``g + w * guide``) for a state with fewer than
+    ``until_m`` misplaced tubes (1: the goal); the moves as (src, dst) pairs, or None if the
+    space is exhausted (a proof when ``until_m`` is 1, no ``avoid`` and no digging) or
+    ``max_expanded`` is spent. States in ``avoid`` are not entered."""
     heappush, heappop = heapq.heappush, heapq.heappop
     parent_of: list[int] = [-1]
     move_of: list[tuple[int, int]] = [(-1, -1)]
@@ -733,15 +746,19 @@ def _best_first(start: TaskState, exp: _Expander, w: float, tick: Any, counts: d
     seen: dict[bytes, int] = {start.cells: 0}
     heap: list[tuple[float, int, int, int]] = [(0.0, start.misplaced(), 0, 0)]
     counter = 0
+    expanded = 0
     while heap:
         _, m, _, node = heappop(heap)
         tick()
+        expanded += 1
+        if max_expanded is not None and expanded > max_expanded:
+            return None
         if m < counts["best"]:
             counts["best"] = m
         g1 = g_of[node] + 1
         _, kids = exp.children(cells_of[node])
         for s, d, child, m1, guide in kids:
-            if child in seen:
+            if child in seen or (avoid is not None and child in avoid):
                 continue
             idx = len(cells_of)
             seen[child] = idx
@@ -749,7 +766,7 @@ def _best_first(start: TaskState, exp: _Expander, w: float, tick: Any, counts: d
             parent_of.append(node)
             move_of.append((s, d))
             g_of.append(g1)
-            if m1 == 0:
+            if m1 < until_m:
                 pairs = []
                 n = idx
                 while parent_of[n] >= 0:
