@@ -26,7 +26,6 @@ service calls.
 from __future__ import annotations
 
 import collections
-import math
 import socket
 import time
 from typing import Protocol

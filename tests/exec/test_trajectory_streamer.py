@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from tube_common.errors import StateError
 from tube_common.plan import Arm
-from tube_exec.limits import ArmLimits, load_arm_limits
+from tube_exec.limits import load_arm_limits
 from tube_exec.streamer import ArmStreamer, StreamMode
 from tube_exec.trajectory import TimingStatus, time_parameterize
 
