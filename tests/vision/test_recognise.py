@@ -180,6 +180,26 @@ def test_recognises_the_simulator_default_scene(vision_cfg, sensor_cfg, model):
     _check_rack(rec.racks[0], tuple(truth["state"]))
 
 
+def test_recognises_the_simulator_separation_scene(vision_cfg, sensor_cfg, model):
+    world_mod = pytest.importorskip("yumi_sim.world")
+    from yumi_sim.phoxi import PhoxiSim
+    from yumi_sim.scene import load_scene
+
+    from tube_common.config import config_dir
+
+    with world_mod.SimWorld(load_scene(config_dir() / "scenes" / "separation.yaml")) as world:
+        scan = PhoxiSim(world, sensor_cfg).acquire(np.random.default_rng(44))
+        truth = {r["name"]: tuple(r["state"]) for r in world.ground_truth()["racks"]}
+        poses = {name: world.T_world_rack(name) for name in truth}
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    assert rec.ok, rec.reason
+    assert sorted(r.name for r in rec.racks) == sorted(truth)
+    for name, rows in truth.items():
+        got = rec.rack(name)
+        assert pose_error(got.T_world_rack, poses[name])[0] < 0.001
+        _check_rack(got, rows)
+
+
 def test_rack_names_pick_the_nearest_free_anchor(vision_cfg):
     from tube_vision.rack_detect import RackFit
     from tube_vision.recognise import rack_names

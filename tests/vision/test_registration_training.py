@@ -85,3 +85,30 @@ def test_bad_dataset_files(tmp_path):
 def test_register_needs_a_scan(vision_cfg, sensor_cfg):
     with pytest.raises(TubeError, match="at least 1"):
         register(0, 1, vision_cfg, sensor_cfg, synthetic_cell_factory)
+
+
+def test_registration_on_the_full_simulator(vision_cfg, sensor_cfg):
+    pytest.importorskip("yumi_sim.world")
+    from tube_vision.registration import sim_cell_factory
+
+    ds = register(1, 3, vision_cfg, sensor_cfg, sim_cell_factory)
+    assert ds.meta["skipped"] == 0 and len(ds.labels) == 50
+
+
+def test_registration_with_given_patterns(vision_cfg, sensor_cfg, tmp_path, capsys):
+    from tube_vision.cli import main
+
+    patterns = tmp_path / "patterns.yaml"
+    patterns.write_text(
+        "racks:\n"
+        "  - name: p1\n    state: |\n" + "".join(f"      {row}\n" for row in ("1" * 10, "2" * 10, "3" * 10, "." * 10, "1.2.3.1.2.")) +
+        "  - name: p2\n    state: |\n" + "".join(f"      {row}\n" for row in ("." * 10,) * 5)
+    )
+    out = tmp_path / "reg.npz"
+    assert main(["--quiet", "register", "--scans", "2", "--seed", "8", "--out", str(out), "--world", "synthetic",
+                 "--patterns", str(patterns)]) == 0
+    ds = load_dataset(out)
+    first = ds.labels[ds.scan_index == 0]
+    names = [ds.classes[i] for i in first[:30:10]]
+    assert names == [vision_cfg.tube_types[c].name for c in "123"]
+    assert (ds.labels[ds.scan_index == 1] == 0).all()
