@@ -44,6 +44,8 @@ node:
   joint_states_rate_hz: 250.0 # [Hz] /joint_states (must be >= 200)
   rtf_log_period_s: 10.0      # [s] how often the node logs the real-time factor
   max_catch_up_s: 0.1         # [s] a real-time loop further behind than this resynchronises
+  realtime_priority: 30       # SCHED_FIFO priority of the physics thread [1..99], as a controller's
+                              # servo loop has; 0: normal scheduling (without root it runs normally)
 
 # Components ticked inside the cell before each physics step, in this order (see
 # yumi_sim/components.py): the EGM controller emulation, the CAN gripper bridge, the PhoXi, the

@@ -22,6 +22,7 @@ SIGINT or SIGTERM stop it cleanly (exit 0).
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -229,6 +230,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                   scene.source, len(scene.racks), scene.n_tubes, 1.0 / cfg.time_step_s, cfg.joint_states_rate_hz)
     code = 0
     try:
+        if cfg.realtime_priority > 0:
+            # The physics thread is the robot controller's servo loop: let vision, planning and
+            # rendering wait for it, not the other way round (needs root or CAP_SYS_NICE).
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.realtime_priority))
+            except (PermissionError, OSError) as exc:
+                rospy.logwarn("yumi_sim: physics thread keeps normal scheduling (%s)", exc)
+            sys.setswitchinterval(0.001)
         stats = run_realtime(cell, 1.0 / cfg.time_step_s, stop, max_catch_up_s=cfg.max_catch_up_s, monitor=monitor)
         rospy.loginfo("yumi_sim: stopping; real-time factor %.3f over %.1f s (%d late ticks, %d resyncs)",
                       stats.rtf, stats.wall_s, stats.late_ticks, stats.resyncs)

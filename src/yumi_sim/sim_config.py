@@ -40,6 +40,7 @@ class SimConfig:
     joint_states_rate_hz: float
     rtf_log_period_s: float
     max_catch_up_s: float
+    realtime_priority: int = 0
 
 
 def _section(raw: Any, key: str) -> Mapping[str, Any]:
@@ -78,6 +79,8 @@ def parse_sim_config(raw: Any) -> SimConfig:
         joint_states_rate_hz=n(no, "joint_states_rate_hz", "sim.node", minimum=200.0, maximum=2000.0),
         rtf_log_period_s=n(no, "rtf_log_period_s", "sim.node", minimum=0.1, maximum=3600.0),
         max_catch_up_s=n(no, "max_catch_up_s", "sim.node", minimum=0.004, maximum=10.0),
+        realtime_priority=int(n(no, "realtime_priority", "sim.node", minimum=0, maximum=99))
+        if "realtime_priority" in no else 0,
     )
 
 
