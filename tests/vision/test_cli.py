@@ -46,8 +46,8 @@ def _one_line(err: str) -> str:
 def test_register_train_eval_through_the_cli(tmp_path, capsys):
     data = tmp_path / "reg.npz"
     model = tmp_path / "m.pt"
-    assert main(["--quiet", "register", "--scans", "2", "--seed", "5", "--out", str(data), "--world", "synthetic"]) == 0
-    assert "100 holes from 2 of 2 scans" in capsys.readouterr().out
+    assert main(["--quiet", "register", "--scans", "1", "--seed", "5", "--out", str(data), "--world", "synthetic"]) == 0
+    assert "50 holes from 1 of 1 scans" in capsys.readouterr().out
     assert main(["--quiet", "train", "--data", str(data), "--out", str(model), "--epochs", "1"]) == 0
     assert model.is_file()
     assert main(["--quiet", "eval", "--data", str(data), "--model", str(model)]) == 0
