@@ -47,7 +47,7 @@ __all__ = [
     "plan_task",
 ]
 
-FAST_WEIGHT = 2.0  #: weight of h in the default mode's priority g + w * h
+FAST_WEIGHT = 2.0  #: default mode, best-first fallback: priority g + FAST_WEIGHT * guide
 _EMPTY_B = ord(".")
 _CHECK_EVERY = 64  # expansions between clock checks
 
@@ -154,7 +154,8 @@ def plan_task(
         optimal: prove the shortest plan (A* with an admissible heuristic) or report timeout.
         timeout_s: wall-clock budget [s].
         max_expanded: budget in expanded states (None: unlimited).
-        weight: default mode only: weight of h (default :data:`FAST_WEIGHT`); 1.0 is plain A*.
+        weight: default mode only: weight of the guide in the complete best-first fallback,
+            priority ``g + weight * guide`` (default :data:`FAST_WEIGHT`, at least 1).
 
     Returns:
         The result; expected failures are values (``invalid`` for a malformed or
@@ -194,8 +195,8 @@ def _search(
     timeout_s: float,
     max_expanded: int | None,
 ) -> TaskPlanResult:
+    """The ``optimal`` mode: lazy A* with the bumped admissible heuristic (module docstring)."""
     lay: RackLayout = start.layout
-    stride = lay.stride
     admit = lay.admit
     compiled = wm.compiled(start)
     use_wm = not compiled.empty
@@ -379,8 +380,13 @@ class _Expander:
                     masks.append(mask)
                 self.pattern_masks[i] = tuple(masks)
 
-    def children(self, cells: bytes) -> tuple[int, list[tuple[int, int, bytes, int, int]]]:
-        """``(m, [(src, dst, child cells, child m, child guide), ...])`` of ``cells``."""
+    def children(
+        self, cells: bytes, direct_only: bool = False
+    ) -> tuple[int, list[tuple[int, int, bytes, int, int]]]:
+        """``(m, [(src, dst, child cells, child m, child guide), ...])`` of ``cells``.
+
+        ``direct_only``: only the moves of misplaced tubes into holes that admit them.
+        """
         lay, admit, compiled, use_wm, real = self.lay, self.admit, self.compiled, self.use_wm, self.real
         occ = 0
         mis_t: dict[int, int] = {}
@@ -411,10 +417,14 @@ class _Expander:
             if use_wm and compiled.pick_mask >> s & 1 and compiled.pick_blocked(cells, s):
                 continue
             occ_s = occ ^ low
+            s_mis = 1 if misplaced & low else 0
+            if direct_only and not s_mis:
+                continue
             dsts = accessible_mask(lay, occ_s) & ~occ & ~low
             k = cells[s]
             adm_k = admit[k]
-            s_mis = 1 if misplaced & low else 0
+            if direct_only:
+                dsts &= adm_k
             mis_wo = misplaced & ~low
             while dsts:
                 lowd = dsts & -dsts
@@ -478,7 +488,7 @@ def _plan_moves(start: TaskState, pairs: list[tuple[int, int]]) -> tuple[TaskMov
 
 _RESTARTS = 20  #: randomised hill-climbing restarts after the first, deterministic one
 _RESTART_SHARE = 0.2  #: restarts stop after this share of the time budget
-_RESTART_FACTOR = 1.0  #: ... or after this many times the duration of the first hill-climb
+_RESTART_FACTOR = 1.0  #: ... or after this many times the expansions of the first hill-climb
 _NOISE = 1.5  #: restarts: random value added to the guide, uniform in [0, _NOISE)
 _RESTART_BEAM = 16  #: restarts: states kept per breadth-first depth
 _RESTART_DEPTH = 5  #: restarts: deepest escape from a plateau [moves]
@@ -543,9 +553,16 @@ def _search_fast(
         best = _hill_climb(start, exp, tick, counts, stuck=stuck)
         # randomised restarts: keep the shortest plan; stop early once the bound is met
         attempt = 0
-        first_s = time.monotonic() - t0
-        restart_until = min(t0 + _RESTART_SHARE * timeout_s, time.monotonic() + _RESTART_FACTOR * first_s)
-        while (best is None or len(best) > bound) and attempt < _RESTARTS and time.monotonic() < restart_until:
+        # restarts may spend _RESTART_FACTOR times the expansions of the first climb (so that
+        # results do not depend on the machine's load), and at most _RESTART_SHARE of the time
+        restart_until = t0 + _RESTART_SHARE * timeout_s
+        restart_budget = counts["expanded"] * (1.0 + _RESTART_FACTOR)
+        while (
+            (best is None or len(best) > bound)
+            and attempt < _RESTARTS
+            and counts["expanded"] < restart_budget
+            and time.monotonic() < restart_until
+        ):
             attempt += 1
             plan = _hill_climb(
                 start, exp, tick, counts, rng=random.Random(attempt), noise=_NOISE,
@@ -688,7 +705,18 @@ def _hill_climb(  # type: ignore[no-untyped-def]
         local = {cells}
         chosen = None
         for _depth in range(max_depth):
+            # a state with fewer misplaced tubes is one direct move from a frontier state:
+            # look for those first, expand everything only when there is none
             better = []
+            for fcells, seq in frontier:
+                tick()
+                for s, d, child, m1, guide in exp.children(fcells, direct_only=True)[1]:
+                    if m1 < m and child not in committed:
+                        key = guide + noise * rand() if rand is not None else guide
+                        better.append((key, m1, child, seq + ((s, d),), guide))
+            if better:
+                chosen = min(better, key=lambda e: (e[0], e[1]))
+                break
             rest = []
             for fcells, seq in frontier:
                 tick()
@@ -698,13 +726,7 @@ def _hill_climb(  # type: ignore[no-untyped-def]
                         continue
                     local.add(child)
                     key = guide + noise * rand() if rand is not None else guide
-                    if m1 < m:
-                        better.append((key, m1, child, seq + ((s, d),), guide))
-                    else:
-                        rest.append((key, m1, child, seq + ((s, d),), guide))
-            if better:
-                chosen = min(better, key=lambda e: (e[0], e[1]))
-                break
+                    rest.append((key, m1, child, seq + ((s, d),), guide))
             rest.sort(key=lambda e: (e[0], e[1]))
             frontier = [(e[2], e[3]) for e in rest[:beam]]
             if not frontier:
