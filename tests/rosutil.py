@@ -15,11 +15,7 @@ REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = REPO / ".venv" / "bin"
 
 
-def free_port(kind: int = socket.SOCK_STREAM) -> int:
-    """A port on 127.0.0.1 that was free a moment ago (TCP by default, UDP with SOCK_DGRAM)."""
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from launch_py.cellconfig import free_port, make_cell_config  # noqa: E402,F401  (shared with the demo)
 
 
 def wait_for_port(port: int, timeout_s: float = 10.0) -> None:
@@ -83,25 +79,3 @@ def python() -> str:
     exe = VENV_BIN / "python"
     return str(exe if exe.exists() else sys.executable)
 
-
-def make_cell_config(dst: Path) -> Path:
-    """A copy of ``config/`` whose EGM and CAN ports are free ones, so that runs never collide.
-
-    Point ``TUBE_CONFIG_DIR`` at the returned folder for every process of one cell. Beside it,
-    ``urdf/`` and ``models/`` link to the repository's (paths some configs give relative to it).
-    """
-    import shutil
-    import yaml
-
-    shutil.copytree(REPO / "config", dst, dirs_exist_ok=True)
-    for folder in ("urdf", "models"):
-        link = dst.parent / folder
-        if not link.exists():
-            link.symlink_to(REPO / folder, target_is_directory=True)
-    egm = yaml.safe_load((dst / "egm.yaml").read_text())
-    egm["sensor_ports"] = {"left": free_port(socket.SOCK_DGRAM), "right": free_port(socket.SOCK_DGRAM)}
-    (dst / "egm.yaml").write_text(yaml.safe_dump(egm, sort_keys=False))
-    grip = yaml.safe_load((dst / "gripper.yaml").read_text())
-    grip["bus"]["port"] = free_port()
-    (dst / "gripper.yaml").write_text(yaml.safe_dump(grip, sort_keys=False))
-    return dst

@@ -206,27 +206,52 @@ class CellExecutor:
         self.mx.holding[arm] = False
         return "" if res.ok else f"opening the {arm.value} gripper: {res.reason}"
 
-    def recover(self) -> tuple[bool, str]:
-        """Bring the robot to a known, safe state after a failed move (see the module docstring)."""
+    def recover(self, timeout_s: float = 10.0, retry_s: float = 0.5) -> tuple[bool, str]:
+        """Bring the robot to a known, safe state after a failed move (see the module docstring).
+
+        A cause that is still present (the controller not hearing us yet, the gripper bus still
+        silent) makes an attempt fail with a fault; attempts repeat every ``retry_s`` until
+        ``timeout_s`` [s] has passed, each one starting from where the robot is.
+        """
+        end = time.monotonic() + timeout_s
         with self._lock:
-            why = self._restart_sessions()
+            while True:
+                ok, why = self._recover_once(max(0.5, end - time.monotonic()))
+                if ok or time.monotonic() + retry_s > end:
+                    return ok, why
+                time.sleep(retry_s)
+
+    def _recover_once(self, wait_s: float) -> tuple[bool, str]:
+        for arm, g in self.grippers.items():
+            st = g.status()
+            if st.fault is not None:
+                fresh_s = self._grip_cfg.timing.heartbeat_timeout_s
+                deadline = time.monotonic() + wait_s
+                while g.status().heartbeat_age_s > fresh_s:
+                    if time.monotonic() > deadline:
+                        return False, f"the {arm.value} gripper is not back on the CAN bus ({st.fault})"
+                    time.sleep(0.02)
+                res = g.clear_fault()
+                if not res.ok:
+                    return False, f"the {arm.value} gripper's fault does not clear: {res.reason}"
+        why = self._restart_sessions()
+        if why:
+            return False, why
+        if self._last is not None and not self._last[1].success:
+            move, out = self._last
+            why = self._retreat(move, out)
             if why:
                 return False, why
-            if self._last is not None and not self._last[1].success:
-                move, out = self._last
-                why = self._retreat(move, out)
-                if why:
-                    return False, why
-                self._last = None
-            for arm in Arm:
-                if self.mx.holding.get(arm):
-                    return False, f"the {arm.value} arm still holds a tube and has no way back"
-                q = self.loop.snapshot(arm).feedback_q_rad
-                if np.max(np.abs(np.asarray(q) - np.asarray(self._home[arm]))) > 0.005:
-                    res = self.mx.move_to(arm, self._home[arm])
-                    if not res.success:
-                        return False, f"{arm.value} arm home: {res.reason}"
-            return True, "EGM running, grippers ready, both arms home"
+            self._last = None
+        for arm in Arm:
+            if self.mx.holding.get(arm):
+                return False, f"the {arm.value} arm still holds a tube and has no way back"
+            q = self.loop.snapshot(arm).feedback_q_rad
+            if np.max(np.abs(np.asarray(q) - np.asarray(self._home[arm]))) > 0.005:
+                res = self.mx.move_to(arm, self._home[arm])
+                if not res.success:
+                    return False, f"{arm.value} arm home: {res.reason}"
+        return True, "EGM running, grippers ready, both arms home"
 
     def _retreat(self, move: MovePlan, out: Any) -> str:
         arm = move.arm
