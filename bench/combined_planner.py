@@ -4,12 +4,13 @@ One 5x10 rack in front of the robot (the default scene's pose), 10-25 tubes of 3
 holes, a goal of three column groups (``111.222.33``). Per scene: fully planned or not, moves,
 re-explorations, time per move in grasp reasoning (GR) and motion planning (MP), total time.
 
-    .venv/bin/python bench/combined_planner.py [--scenes 50] [--seed 1] [--jsonl FILE]
+    .venv/bin/python bench/combined_planner.py [--scenes 50] [--seed 1] [--timeout S] [--jsonl FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import platform
@@ -59,6 +60,7 @@ def main() -> int:
     ap.add_argument("--scenes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--jsonl", type=Path, default=None, help="also write one JSON line per scene")
+    ap.add_argument("--timeout", type=float, default=None, help="per-scene budget [s] (planner.yaml's by default)")
     args = ap.parse_args()
     tt = load_tube_types()
     types = {ch: tt[name] for ch, name in TYPES.items()}
@@ -68,6 +70,9 @@ def main() -> int:
     rows = []
     out = args.jsonl.open("w") if args.jsonl else None
     with CombinedPlanner([rack], types) as planner:
+        if args.timeout is not None:
+            eff = dataclasses.replace(planner.cfg.effort, total_timeout_s=args.timeout)
+            planner.cfg = dataclasses.replace(planner.cfg, effort=eff)
         for i in range(args.scenes):
             state = random_state(rng)
             t0 = time.perf_counter()
@@ -101,7 +106,7 @@ def main() -> int:
 
     print(f"Combined planner benchmark, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, "
           f"{platform.node()} ({platform.processor() or platform.machine()}, Python {platform.python_version()}), "
-          f"{args.scenes} scenes, seed {args.seed}")
+          f"{args.scenes} scenes, seed {args.seed}, budget {planner.cfg.effort.total_timeout_s:.0f} s per scene")
     print()
     print("| metric | value |")
     print("|---|---|")

@@ -27,3 +27,4 @@ effort:
   task_timeout_s: 10.0        # [s] per task planning call
   total_timeout_s: 120.0      # [s] whole combined planning call
   seed: 7                     # seed of every random draw (IK restarts, OMPL)
+  clearing_moves: true        # after a failed pick, move a tube that blocked the gripper [true|false]

@@ -16,6 +16,7 @@ exploration record (:mod:`tube_planner_daemon.exploration`).
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Sequence
@@ -32,7 +33,7 @@ from tube_planner_daemon.kinematics import ArmKinematics, load_arm_kinematics
 from tube_planner_daemon.motion import ArmMotion
 from tube_planner_daemon.planner_config import PlannerConfig, load_planner_config
 from tube_planner_daemon.planning_world import CellConfig, PlanningWorld, RackPlacement, load_cell_config
-from tube_planner_daemon.task import TaskMove, TaskState, WeightMap, plan_task
+from tube_planner_daemon.task import TaskMove, TaskState, WeightMap, is_legal, plan_task
 from tube_planner_daemon.transforms import make_transform, rot_x
 
 __all__ = ["ARM_POLICIES", "CombinedResult", "CombinedPlanner", "MoveOutcome"]
@@ -369,6 +370,54 @@ class CombinedPlanner:
             return None, res.reason
         return JointPathStep("home", arm, res.waypoints_rad), ""
 
+    # ------------------------------------------------------------------ clearing moves
+    _TUBE_AT = re.compile(r"tube at ([a-z0-9_]+)\[(\d+),(\d+)\]")
+
+    def _blockers(self, out: MoveOutcome, move: TaskMove) -> list[HoleRef]:
+        """Holes of the tubes the gripper hit at the pick, most frequent first."""
+        counts: dict[HoleRef, int] = {}
+        for gr in out.reasonings:
+            for c in gr.pick.contacts:
+                for rack, r, col in self._TUBE_AT.findall(c):
+                    h = HoleRef(rack, int(r), int(col))
+                    if h != move.src:
+                        counts[h] = counts.get(h, 0) + 1
+        return sorted(counts, key=lambda h: (-counts[h], h))
+
+    def clearing_move(self, state: TaskState, out: MoveOutcome, move: TaskMove, q: Mapping[Arm, Sequence[float]],
+                      arm_policy: str, max_tries: int = 4) -> tuple[TaskMove, MoveOutcome] | None:
+        """After a failed pick, move one of the tubes that blocked the gripper out of the way.
+
+        The task planner's weight map keys failures by the 3x3 pattern around a hole, but the
+        gripper's body reaches further (it hits taller tubes two holes away). A blocking tube is
+        moved, with grasp reasoning and motion planning as usual, to an empty hole that admits it
+        (its goal region first, the farthest from the blocked tube otherwise); the task is then
+        re-planned from the new state. Returns (logical move, outcome) or None.
+        """
+        lay = state.layout
+        src_xy = self.world.hole_pose(move.src)[:2, 3]
+        tries = 0
+        for blocker in self._blockers(out, move)[:3]:
+            ch = state.tube_at(blocker)
+            if ch is None:
+                continue
+            empties = [h for h in lay.holes if h is not None and state.tube_at(h) is None]
+            def key(h: HoleRef) -> tuple:
+                i = lay.index(h)
+                far = float(np.linalg.norm(self.world.hole_pose(h)[:2, 3] - src_xy))
+                return (not lay.admits(i, ch), -far)
+            for dst in sorted(empties, key=key):
+                cand = TaskMove(ch, blocker, dst)
+                if float(np.linalg.norm(self.world.hole_pose(dst)[:2, 3] - src_xy)) < 0.045 or not is_legal(state, cand):
+                    continue
+                tries += 1
+                res = self.plan_move(state, cand, q, arm_policy)
+                if res.plan is not None:
+                    return cand, res
+                if tries >= max_tries:
+                    return None
+        return None
+
     # ------------------------------------------------------------------ the loop
     def plan(
         self,
@@ -476,6 +525,28 @@ class CombinedPlanner:
                     failed[(state, move)] = 1
                     last_failure = f"{_move_text(move)}: {out.reason}"
                     replan = True
+                    if out.stage == "pick" and self.cfg.effort.clearing_moves:
+                        cleared = self.clearing_move(state, out, move, q, arm_policy)
+                        if cleared is not None:
+                            cmove, cout = cleared
+                            reasonings.extend((cmove, r) for r in cout.reasonings)
+                            gr_times.append(cout.gr_time_s)
+                            mp_times.append(cout.mp_time_s)
+                            record.step("GR", j + 1, "success", cout.gr_time_s, _move_text(cmove),
+                                        arms=[r.summary() for r in cout.reasonings], clearing_for=_move_text(move))
+                            record.step("MP", j + 1, "success", cout.mp_time_s, _move_text(cmove),
+                                        arm=cout.plan.arm.value, reason="", clearing_for=_move_text(move))
+                            info = dict(cout.plan.info)
+                            info["exploration"] = [f"GR{record.n_task_plans}.{j + 1}", f"MP{record.n_task_plans}.{j + 1}"]
+                            info["clearing_for"] = _move_text(move)
+                            plan = replace(cout.plan, info=info)
+                            moves.append(plan)
+                            if on_move is not None:
+                                on_move(plan)
+                            state = state.apply(cmove)
+                            q = {a: tuple(cout.q_after[a]) for a in Arm}
+                            if max_moves is not None and len(moves) >= max_moves:
+                                return result("solved", f"incremental: {len(moves)} move(s) planned (a clearing move)")
                     break
                 info = dict(out.plan.info)
                 info["exploration"] = [f"GR{record.n_task_plans}.{j}", f"MP{record.n_task_plans}.{j}"]

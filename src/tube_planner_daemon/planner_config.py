@@ -73,6 +73,7 @@ class EffortConfig:
     task_timeout_s: float  # [s]
     total_timeout_s: float  # [s]
     seed: int
+    clearing_moves: bool
 
 
 @dataclass(frozen=True)
@@ -103,6 +104,13 @@ def _number_list(table: Mapping[str, Any], key: str, where: str, lo: float, hi: 
             raise ConfigError(path, f"each value must be a number in [{lo}, {hi}], got {v!r}")
         out.append(float(v))
     return tuple(out)
+
+
+def _flag(table: Mapping[str, Any], key: str, where: str) -> bool:
+    value = table.get(key)
+    if not isinstance(value, bool):
+        raise ConfigError(f"{where}.{key}", f"expected true or false, got {value!r}")
+    return value
 
 
 def parse_planner_config(raw: Any) -> PlannerConfig:
@@ -148,6 +156,7 @@ def parse_planner_config(raw: Any) -> PlannerConfig:
             task_timeout_s=require_number(e, "task_timeout_s", "planner.effort", minimum=0.01, maximum=3600.0),
             total_timeout_s=require_number(e, "total_timeout_s", "planner.effort", minimum=0.1, maximum=36000.0),
             seed=int(require_number(e, "seed", "planner.effort", minimum=0, maximum=2**31 - 1, integer=True)),
+            clearing_moves=_flag(e, "clearing_moves", "planner.effort"),
         ),
     )
 

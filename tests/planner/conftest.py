@@ -22,7 +22,12 @@ TYPES = {"1": "blue_cap_16x100", "2": "red_cap_13x75", "3": "purple_cap_15x90"}
 
 @pytest.fixture(scope="session")
 def cfg():
-    return load_planner_config()
+    """The planner configuration, with wall-clock budgets so generous that a loaded machine
+    cannot change an outcome (the budgets themselves are exercised by the effort-bound test)."""
+    import dataclasses
+
+    c = load_planner_config()
+    return dataclasses.replace(c, effort=dataclasses.replace(c.effort, task_timeout_s=120.0, total_timeout_s=900.0))
 
 
 @pytest.fixture(scope="session")

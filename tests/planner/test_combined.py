@@ -166,3 +166,22 @@ def test_single_arm_policy_uses_only_that_arm(default_planned):
         assert result.status == "solved", result.reason
         assert all(m.arm is arm for m in result.moves)
         assert all(s.arm is arm for m in result.moves for s in m.steps if isinstance(s, JointPathStep) and s.name != "home")
+
+
+def test_a_tube_boxed_in_by_tall_caps_is_freed_by_clearing_moves(default_planned):
+    """A short tube with tall tubes two holes away on four sides: the gripper's body hits their caps,
+    so its pick fails; the planner moves a blocker away (a clearing move) and re-plans."""
+    planner, _, _ = default_planned
+    state = state_of({"main": ("....1.....\n..........\n..1.2.1...\n..........\n....1.....",
+                               "1...1....1\n..........\n..1...1...\n..........\n1...1....2")})
+    result = planner.plan(state)
+    assert result.status == "solved", result.reason
+    attempts = result.exploration["attempts"]
+    assert attempts[1]["id"] == "GR1.0" and attempts[1]["outcome"] == "failed"
+    assert attempts[1]["detail"]["arms"][0]["failure"] == "pick"
+    clearing = [m for m in result.moves if m.info.get("clearing_for")]
+    assert clearing and clearing[0].info["clearing_for"] == "2: main[2,4] -> main[4,9]"
+    s = state
+    for m in result.moves:
+        s = s.apply(TaskMove(m.tube_type, m.from_hole, m.to_hole))
+    assert s.is_solved()
