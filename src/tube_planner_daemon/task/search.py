@@ -507,14 +507,14 @@ def _search_fast(
     timeout_s: float,
     max_expanded: int | None,
 ) -> TaskPlanResult:
-    """Enforced hill-climbing on the misplaced count, then a complete best-first search.
+    """The default mode: enforced hill-climbing with restarts, then a complete best-first search.
 
-    Stage 1 (hill-climbing): from the present state, a breadth-first search (beam of
-    :data:`_BEAM` states per depth, ordered by the guide, up to :data:`_ESCAPE_DEPTH` moves)
-    for the nearest states with fewer misplaced tubes; of those at the smallest depth, the
-    one with the smallest guide is committed. This handles the temporary placements that
-    crowded racks need. Stage 2, if stage 1 gets stuck: a complete weighted best-first
-    search (priority ``g + w * guide``) from the start, which also proves infeasibility.
+    Stage 1 (:func:`_hill_climb`, then up to :data:`_RESTARTS` seeded, randomised restarts
+    within a budget): the shortest plan found, detours removed by :func:`_shorten`.
+    Stage 2, only if every climb got stuck: a weighted best-first search (priority
+    ``g + w * guide``) from the stuck state with the fewest misplaced tubes (digging first
+    when at most :data:`_DIG_MAX` remain); it is complete, so exhausting it proves
+    infeasibility.
     """
     exp = _Expander(start, wm)
     deadline = t0 + timeout_s
@@ -690,7 +690,10 @@ def _hill_climb(  # type: ignore[no-untyped-def]
 ) -> list[tuple[int, int]] | None:
     """Stage 1 of :func:`_search_fast`: the plan as (src, dst) pairs, or None if stuck or too long.
 
-    When stuck, ``(misplaced count, moves so far, cells)`` is appended to ``stuck``.
+    Repeatedly, from the present state: a breadth-first search, keeping the ``beam``
+    states with the best guide per depth, up to ``max_depth`` moves deep, for the nearest
+    states with fewer misplaced tubes; of those, the one with the best guide is committed
+    (with the moves that lead there: the temporary placements). When stuck, ``(misplaced count, moves so far, cells)`` is appended to ``stuck``.
 
     With ``rng``, a uniform random value in ``[0, noise)`` is added to the guide of every
     state it ranks (randomised restarts); ``max_moves`` abandons plans growing longer.
