@@ -3,7 +3,7 @@
 timing:
   velocity_scale: 1.0           # fraction of the URDF velocity limits TOPP-RA may use
   acceleration_scale: 0.98      # fraction of robot.yaml's acceleration limits (TOPP-RA grid error)
-  linear_velocity_scale: 0.3    # slower straight pick-up / place-down segments (JointPathStep.linear)
+  linear_velocity_scale: 0.5    # slower straight pick-up / place-down segments (JointPathStep.linear)
 loop:
   structure: process            # [process|thread]: the loop in its own process, chosen by the numbers in docs/executive.md
   switch_interval_s: 0.0005     # sys.setswitchinterval while the loop thread runs (default 0.005)

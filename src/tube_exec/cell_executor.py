@@ -82,6 +82,7 @@ class CellExecutor:
         self.mx = None
         self.grippers: dict[Arm, Any] = {}
         self._restart = None
+        self._log = lambda *a: None
         self._joint_state_cls = None
         self.faults_seen: list[Any] = []
 
@@ -101,6 +102,7 @@ class CellExecutor:
         from tube_exec.loop_process import open_loop
 
         self._joint_state_cls = JointState
+        self._log = rospy.loginfo
         self.loop = open_loop(self._ports, self._exec_cfg, host=self._host)
         self.grippers = {arm: CanGripper(self._grip_cfg, arm, on_fault=self.faults_seen.append) for arm in Arm}
         self.mx = MoveExecutor(self.loop, self.grippers, {arm: load_arm_limits(arm) for arm in Arm}, self._exec_cfg,
@@ -169,6 +171,9 @@ class CellExecutor:
                 done.set()
                 watcher.join()
             self._last = (move, out)
+        self._log("move %s -> %s (%s arm) %s: %s", move.from_hole, move.to_hole, move.arm.value,
+                  "done" if out.success else f"failed at {out.failed_step}",
+                  ", ".join(f"{r.name} {r.duration_s:.2f} s" for r in out.steps))
         if out.success:
             return StepOutcome(True)
         if cancel.is_set():
