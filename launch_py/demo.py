@@ -13,8 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -23,33 +21,13 @@ from typing import Sequence
 
 import yaml
 
-from launch_py.cellconfig import free_port, make_cell_config
+from launch_py.session import CellSession
 from tube_common.errors import TubeError
 from yumi_sim.scene import default_scene_path, load_scene
 
 MEASURE_S = 3.0
 STARTUP_TIMEOUT_S = 240.0
 
-
-def _stop(proc: subprocess.Popen) -> int:
-    for sig, wait in ((signal.SIGINT, 20.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        if proc.poll() is not None:
-            break
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(wait)
-        except subprocess.TimeoutExpired:
-            continue
-    return proc.wait()
-
-def _tail(path: Path, n: int = 5) -> str:
-    try:
-        return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
-    except OSError:
-        return ""
 
 def _goal_text(scene, goal: str | None) -> str:
     if goal:
@@ -77,28 +55,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     goal = _goal_text(scene, args.goal)
 
     home = Path(tempfile.mkdtemp(prefix="tube_demo_"))
-    cfg_dir = make_cell_config(home / "cell" / "config")
-    port = free_port()
-    env = dict(os.environ)
-    env.update(ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1", ROS_HOME=str(home),
-               ROS_LOG_DIR=str(home / "log"), PYTHONUNBUFFERED="1", TUBE_CONFIG_DIR=str(cfg_dir))
-    env.pop("ROS_HOSTNAME", None)
-    os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME", "ROS_LOG_DIR", "TUBE_CONFIG_DIR")})
-    log = home / "bringup.log"
-    print(f"demo: bringing the cell up on {env['ROS_MASTER_URI']} (logs in {home})", flush=True)
-    t_start = time.monotonic()
-    with open(log, "wb") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "launch_py.bringup", "--scene", str(scene_path)], env=env,
-                                stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    print(f"demo: bringing the whole cell up headless (logs in {home})", flush=True)
     try:
-        deadline = time.monotonic() + STARTUP_TIMEOUT_S
-        while "cell up" not in log.read_text(errors="replace"):
-            if proc.poll() is not None or time.monotonic() > deadline:
-                print(f"demo: the cell did not come up:\n{_tail(log)}", file=sys.stderr)
-                return 1
-            time.sleep(0.2)
-        t_up = time.monotonic() - t_start
-
+        cell = CellSession(scene_path, home=home, startup_timeout_s=STARTUP_TIMEOUT_S)
+    except RuntimeError as exc:
+        print(f"demo: {exc}", file=sys.stderr)
+        return 1
+    os.environ.update({k: cell.env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME", "ROS_LOG_DIR",
+                                                 "TUBE_CONFIG_DIR")})
+    cfg_dir = cell.config_dir
+    try:
+        t_up = cell.startup_s
         import rospy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
@@ -156,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"demo: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     finally:
-        code = _stop(proc)
+        code = cell.close()
         print(f"demo: cell shut down (bring-up exit code {code})")
 
 
