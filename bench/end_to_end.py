@@ -1,0 +1,148 @@
+"""End-to-end benchmark: seeded scenes arranged in the simulated cell in real time; the fault matrix.
+
+    .venv/bin/python bench/end_to_end.py [--scenes 10] [--min-tubes 10] [--max-tubes 25]
+                                         [--fault-seeds 5] [--kinds overload,slip,...] [--fault-tubes 6]
+
+Every run brings up the whole cell (:class:`launch_py.session.CellSession`: its own master, ports
+and logs), calls ``/tube_exec/arrange`` as an operator would and judges the result by the
+simulator's ground truth. Prints two markdown tables:
+
+1. scenes without faults: success %, moves, re-plans, tubes per hour (moves / wall time of the
+   arrange call), the planning share of that time (from the tube log's job summary);
+2. the fault matrix: per kind, recovered % (arranged by ground truth), safely failed % (a failure
+   with its reason and every tube accounted for), lost tubes.
+
+Scenes: one 5x10 rack at the default pose, ``n`` tubes of 3 types at random holes (seeded), goal
+``default`` (columns of 1, 2, 3: 10 holes per type), so any mix of up to 10 per type is feasible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "src"))
+sys.path.insert(0, str(REPO))
+
+from launch_py.session import CellSession, goal_met_rows, rows_of, tubes_accounted  # noqa: E402
+from yumi_sim.fault_injection import FAULT_KINDS  # noqa: E402
+
+GOAL = ["11..22..33"] * 5
+TYPES = {"1": "blue_cap_16x100", "2": "red_cap_13x75", "3": "purple_cap_15x90"}
+FAULT_PARAMS = {"overload": "{delay_s: 1.5}", "egm_loss": "{n: 5}", "misdetect": "{type: 2}"}
+
+
+def make_scene(seed: int, n_tubes: int) -> str:
+    """A seeded scene: ``n_tubes`` (<= 30) of 3 types, at most 10 per type, at random holes."""
+    rng = np.random.default_rng(seed)
+    counts = [0, 0, 0]
+    for _ in range(n_tubes):
+        choices = [i for i in range(3) if counts[i] < 10]
+        counts[int(rng.choice(choices))] += 1
+    tubes = [str(i + 1) for i in range(3) for _ in range(counts[i])]
+    holes = rng.permutation(50)[:n_tubes]
+    grid = ["."] * 50
+    for h, t in zip(holes, tubes):
+        grid[int(h)] = t
+    state = "\n".join(" ".join(grid[r * 10:(r + 1) * 10]) for r in range(5))
+    goal = "\n".join(" ".join(row) for row in GOAL)
+    return yaml.safe_dump({
+        "racks": [{"name": "main", "rack_type": "rack_5x10",
+                   "pose": {"xyz": [0.40, 0.0, 0.0], "rpy": [0.0, 0.0, -1.5707963]},
+                   "state": state + "\n", "goal": goal + "\n"}],
+        "tube_types": TYPES,
+    }, sort_keys=False)
+
+
+def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = None) -> dict:
+    work.mkdir(parents=True, exist_ok=True)
+    scene = work / "scene.yaml"
+    scene.write_text(scene_text)
+    n = sum(ch in "123456789" for ch in yaml.safe_load(scene_text)["racks"][0]["state"])
+    out: dict = {"n_tubes": n}
+    with CellSession(scene, home=work / "cell") as cell:
+        if fault is not None:
+            kind, at_move, params = fault
+            inj = cell.rosservice("/yumi_sim/inject_fault", f"{{kind: {kind}, at_move: {at_move}, params_yaml: '{params}'}}")
+            if not inj.get("ok"):
+                raise RuntimeError(f"inject_fault refused: {inj.get('message')}")
+        t0 = time.monotonic()
+        res = cell.rosservice("/tube_exec/arrange", "{goal_pattern: default}")
+        out["wall_s"] = time.monotonic() - t0
+        truth = cell.ground_truth()
+        jobs = [json.loads(line) for line in cell.tube_log.read_text().splitlines() if '"record": "job"' in line]
+    rack = truth["racks"][0]
+    out.update(success=bool(res["success"]), message=res["message"], n_moves=int(res["n_moves"]),
+               n_replans=int(res["n_replans"]), faults=list(res["faults"] or []),
+               arranged=goal_met_rows(rows_of(rack["state"]), GOAL) and not truth.get("loose_tubes"),
+               accounted=tubes_accounted(truth), planning_s=jobs[-1].get("planning_s", 0.0) if jobs else 0.0)
+    return out
+
+
+def pct(k: int, n: int) -> str:
+    return f"{100.0 * k / n:.0f} %" if n else "-"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", type=int, default=10)
+    ap.add_argument("--min-tubes", type=int, default=10)
+    ap.add_argument("--max-tubes", type=int, default=25)
+    ap.add_argument("--fault-seeds", type=int, default=5)
+    ap.add_argument("--fault-tubes", type=int, default=6, help="tubes in each fault-matrix scene")
+    ap.add_argument("--kinds", default=",".join(FAULT_KINDS))
+    ap.add_argument("--seed", type=int, default=1000)
+    args = ap.parse_args(argv)
+    kinds = [k for k in args.kinds.split(",") if k]
+    root = Path(tempfile.mkdtemp(prefix="bench_e2e_"))
+    print(f"bench/end_to_end.py: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, work in {root}", flush=True)
+
+    rows = []
+    for i in range(args.scenes):
+        n = int(np.linspace(args.min_tubes, args.max_tubes, max(args.scenes, 2))[i]) if args.scenes > 1 else args.min_tubes
+        r = run_once(make_scene(args.seed + i, n), root / f"scene{i}")
+        rows.append(r)
+        print(f"  scene {i}: {n} tubes: {'ok' if r['arranged'] else 'FAILED'} {r['n_moves']} moves, "
+              f"{r['n_replans']} re-plans, {r['wall_s']:.0f} s: {r['message'][:120]}", flush=True)
+    if rows:
+        ok = [r for r in rows if r["arranged"]]
+        tph = [3600.0 * r["n_moves"] / r["wall_s"] for r in ok if r["n_moves"]]
+        share = [r["planning_s"] / r["wall_s"] for r in ok]
+        print("\n| scenes | tubes | arranged (ground truth) | moves median | re-plans median | tubes/hour median | planning share median |")
+        print("|---|---|---|---|---|---|---|")
+        print(f"| {len(rows)} | {args.min_tubes}-{args.max_tubes} | {pct(len(ok), len(rows))} | "
+              f"{statistics.median([r['n_moves'] for r in rows]):.0f} | {statistics.median([r['n_replans'] for r in rows]):.0f} | "
+              f"{statistics.median(tph) if tph else 0:.0f} | {100 * statistics.median(share) if share else 0:.0f} % |")
+
+    if kinds and args.fault_seeds:
+        print("\n| fault | runs | recovered | safely failed | lost tubes | faults seen |")
+        print("|---|---|---|---|---|---|")
+        for kind in kinds:
+            res = []
+            for s in range(args.fault_seeds):
+                at = s % 3 if kind != "misdetect" else -1
+                r = run_once(make_scene(args.seed + 500 + s, args.fault_tubes), root / f"{kind}{s}",
+                             (kind, at, FAULT_PARAMS.get(kind, "")))
+                res.append(r)
+                print(f"  {kind} seed {s}: {'recovered' if r['arranged'] else 'not arranged'}: {r['message'][:140]}",
+                      file=sys.stderr, flush=True)
+            rec = sum(r["arranged"] and r["success"] for r in res)
+            safe = sum((not r["success"]) and bool(r["message"]) and r["accounted"] == r["n_tubes"] for r in res)
+            lost = sum(max(0, r["n_tubes"] - r["accounted"]) for r in res)
+            seen = sorted({f for r in res for f in r["faults"]})
+            print(f"| {kind} | {len(res)} | {pct(rec, len(res))} | {pct(safe, len(res))} | {lost} | {', '.join(seen) or '-'} |",
+                  flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
