@@ -36,6 +36,7 @@ from typing import Any, Mapping
 
 from tube_common.errors import ProblemFormatError
 from tube_common.problem import Problem, TYPE_CHARS
+from tube_planner_daemon.task.frozen import frozen_problem
 from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, accessible_mask
 from tube_planner_daemon.task.weights import WeightMap
 
@@ -180,6 +181,10 @@ def plan_task(
     w = 1.0 if optimal else float(FAST_WEIGHT if weight is None else weight)
     if not w >= 1.0:
         return _result(TaskStatus.INVALID, f"weight {weight!r} must be at least 1", lb, t0)
+    why = frozen_problem(state)
+    if why:
+        # a proof without search (frozen.py): some tube can never move, or the rest cannot fit
+        return _result(TaskStatus.INFEASIBLE, why, lb, t0)
     if optimal:
         return _search(state, weight_map, w=1.0, optimal=True, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded)
     return _search_fast(state, weight_map, w=w, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded)
