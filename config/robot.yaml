@@ -28,10 +28,11 @@ home_rad:
   right: [0.0, -2.268928, -2.356194, 0.523599, 0.0, 0.698132, 0.0]
 
 # Dynamic limits the planners and the executive must respect. Position and velocity limits are
-# ABB's and live in the URDF. ABB publishes no acceleration or jerk limits: these are CHOSEN,
-# conservative values (about a third of what the motors could do), not published data.
-acceleration_limits_rad_s2: [4.0, 4.0, 4.0, 4.0, 8.0, 8.0, 8.0]
-jerk_limits_rad_s3: [40.0, 40.0, 40.0, 40.0, 80.0, 80.0, 80.0]
+# ABB's and live in the URDF. ABB publishes no acceleration or jerk limits: these are CHOSEN
+# values, not published data: the planned motions at these limits need at most ~70 % of the URDF
+# effort estimates in the simulator (measured on the small scene plan, 2026-12-13).
+acceleration_limits_rad_s2: [6.0, 6.0, 6.0, 6.0, 12.0, 12.0, 12.0]
+jerk_limits_rad_s3: [120.0, 120.0, 120.0, 120.0, 240.0, 240.0, 240.0]
 
 # Tighter joint limits the original description uses for planning (shared/reference/yumi.md).
 planning_limits_rad:

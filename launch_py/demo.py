@@ -21,7 +21,7 @@ from typing import Sequence
 
 import yaml
 
-from launch_py.session import CellSession
+from launch_py.session import CellSession, goal_met_rows, rows_of
 from tube_common.errors import TubeError
 from yumi_sim.scene import default_scene_path, load_scene
 
@@ -112,13 +112,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"    {row}")
         loose = after.get("loose_tubes") or []
         print(f"  loose tubes: {len(loose)}")
+        agrees = None
+        if ":" not in goal and ";" in goal and len(after["racks"]) == 1:
+            agrees = goal_met_rows(rows_of(after["racks"][0]["state"]), goal.split(";")) and not loose
+            print(f"  ground truth {'matches' if agrees else 'DOES NOT match'} the goal")
         log_path = cfg_dir.parent / "tube_log.jsonl"
         if log_path.exists():
             records = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
             moves = [r for r in records if r.get("record") == "move"]
             print(f"  tube log {log_path}: {len(moves)} move record(s)")
         rospy.signal_shutdown("demo done")
-        return 0 if res.success else 1
+        return 0 if res.success and agrees is not False else 1
     except Exception as exc:  # report any failure as one line, never a traceback
         print(f"demo: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1

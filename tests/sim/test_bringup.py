@@ -180,12 +180,15 @@ def test_bringup_starts_a_master_when_none_runs_and_stops_it(tmp_path):
         wait_for_port(port, 0.5)  # the master it started is gone too
 
 
-def test_demo_brings_the_cell_up_reports_and_shuts_down(tmp_path):
-    env = ros_env(free_port(), tmp_path)  # the demo picks its own free port and master
-    out = subprocess.run([python(), "-m", "launch_py.demo"], env=env, capture_output=True, text=True,
-                         timeout=180, cwd=REPO)
-    assert out.returncode == 0, out.stderr[-2000:]
+@pytest.mark.slow
+def test_demo_arranges_a_rack_and_shuts_down(tmp_path):
+    """``make demo``'s program, on the small scene: the whole cell up, one arrangement, all down."""
+    env = ros_env(free_port(), tmp_path)  # the demo picks its own free port, master and config copy
+    out = subprocess.run([python(), "-m", "launch_py.demo", "--scene", "config/scenes/small.yaml"], env=env,
+                         capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     text = out.stdout
-    assert "/joint_states:" in text and "real-time factor" in text
-    assert "rack main (rack_5x10)" in text and "1 . 2 . . 3 . . 1 ." in text
+    assert "/joint_states" in text and "real-time factor" in text
+    assert "demo: ARRANGED: arranged: " in text
+    assert "loose tubes: 0" in text and "ground truth matches the goal" in text
     assert "cell shut down (bring-up exit code 0)" in text
