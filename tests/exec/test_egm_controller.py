@@ -9,7 +9,7 @@ import socket
 import numpy as np
 import pytest
 
-from conftest import HOME, LIMITS
+from exec_rig import HOME, LIMITS
 from tube_common.plan import Arm
 from tube_exec.egm import MciState, MotorState, RapidState, SensorCodec, decode_robot
 from tube_exec.exec_config import load_egm_config

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import LIMITS, Rig
+from exec_rig import LIMITS, Rig
 from tube_common.plan import Arm
 from tube_exec.egm import MciState
 from tube_exec.faults import FaultName

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from conftest import HOME, LIMITS, Rig
+from exec_rig import HOME, LIMITS, Rig
 from tube_common.plan import Arm, GraspSpec, GripperStep, HoleRef, JointPathStep, MovePlan
 from tube_exec.executor import MoveExecutor
 from tube_exec.faults import FaultName

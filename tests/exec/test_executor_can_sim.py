@@ -11,7 +11,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from conftest import LIMITS, Rig
+from exec_rig import LIMITS, Rig
 from tube_common.plan import Arm, GraspSpec, GripperStep, HoleRef, JointPathStep, MovePlan
 from tube_exec.executor import MoveExecutor
 from tube_exec.faults import FaultName

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import HOME, LIMITS
+from exec_rig import HOME, LIMITS
 from kinematic_world import KinematicWorld
 from test_executor import TestGripper, _plan
 from tube_common.errors import StateError

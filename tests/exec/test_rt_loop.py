@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import HOME, LIMITS, Rig
+from exec_rig import HOME, LIMITS, Rig
 from tube_common.plan import Arm
 from tube_exec.faults import FaultName
 from tube_exec.streamer import StreamMode
