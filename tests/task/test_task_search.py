@@ -214,3 +214,26 @@ def test_holes_refs_in_moves_are_real_holes():
     res = plan_task(p)
     for m in res.moves:
         assert isinstance(m.src, HoleRef) and 0 <= m.src.row < 2 and 0 <= m.dst.col < 3
+
+
+def test_crowded_rack_where_plain_hill_climbing_gets_stuck_is_solved_by_escapes():
+    # 35 tubes on a 5x10 rack, goal in row bands: the deterministic hill-climb gets stuck on
+    # a plateau; bounded digging escapes (search._climb_escaping) carry it to the goal
+    from tube_planner_daemon.task import WeightMap
+    from tube_planner_daemon.task.search import _Expander, _climb_escaping, _hill_climb
+
+    p = problem((
+        "main",
+        "1.1.243424/243.2.2.4./332..21.13/342..2.444/311..4.132",
+        "1111111111/2222222222/3333333333/3333333333/4444444444",
+    ))
+    s = TaskState.from_problem(p)
+    exp = _Expander(s, WeightMap())
+    stuck: list = []
+    counts = {"expanded": 0, "best": s.misplaced()}
+    assert _hill_climb(s, exp, lambda: None, counts, stuck=stuck) is None and stuck
+    pairs = _climb_escaping(s, exp, 2.0, lambda: None, counts, stuck)
+    assert pairs is not None
+    res = plan_task(p, timeout_s=120.0)
+    assert res.solved and res.n_moves >= res.lower_bound == 25
+    assert replay(s, res.moves).is_solved()

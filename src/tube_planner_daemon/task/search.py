@@ -556,6 +556,9 @@ def _search_fast(
     stuck: list[tuple[int, list[tuple[int, int]], bytes]] = []
     try:
         best = _hill_climb(start, exp, tick, counts, stuck=stuck)
+        if best is None and stuck:
+            # stuck on a plateau: escape with bounded digging searches and climb on
+            best = _climb_escaping(start, exp, w, tick, counts, stuck)
         # randomised restarts: keep the shortest plan; stop early once the bound is met
         attempt = 0
         # restarts may spend _RESTART_FACTOR times the expansions of the first climb (so that
@@ -616,6 +619,62 @@ def _search_fast(
     proved = len(moves) <= bound
     elapsed = time.monotonic() - t0
     return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, proved, counts["expanded"], elapsed)
+
+
+_ESCAPE_BUDGETS = (1500, 6000)  #: expansions of each escape search, digging first, then plain
+
+
+def _climb_escaping(  # type: ignore[no-untyped-def]
+    start: TaskState,
+    exp: _Expander,
+    w: float,
+    tick: Any,
+    counts: dict[str, int],
+    stuck: list[tuple[int, list[tuple[int, int]], bytes]],
+) -> list[tuple[int, int]] | None:
+    """Continue a stuck hill-climb: from the stuck state (the last entry of ``stuck``), a
+    bounded best-first search for any state with fewer misplaced tubes -- first digging
+    (:meth:`_Expander._dig_guide`, only tubes near the misplaced ones move), then plain --
+    for each budget of :data:`_ESCAPE_BUDGETS`; then hill-climbing again, and so on. Every
+    round lowers the misplaced count, so this ends. Returns the whole plan from ``start``
+    as (src, dst) pairs, or None when an escape fails within every budget (new stuck
+    states are appended to ``stuck`` for the complete fallback)."""
+    lay = start.layout
+    m, prefix, cells = stuck[-1]
+    plan = list(prefix)
+    while True:
+        esc = None
+        for budget in _ESCAPE_BUDGETS:
+            for dig in (True, False):
+                exp.dig = dig
+                try:
+                    esc = _best_first(TaskState(lay, cells), exp, w, tick, counts, until_m=m, max_expanded=budget)
+                finally:
+                    exp.dig = False
+                if esc is not None:
+                    break
+            if esc is not None:
+                break
+        if esc is None:
+            return None
+        plan.extend(esc)
+        c = bytearray(cells)
+        for s, d in esc:
+            c[d], c[s] = c[s], _EMPTY_B
+        cells = bytes(c)
+        here = TaskState(lay, cells)
+        m = here.misplaced()
+        if m < counts["best"]:
+            counts["best"] = m
+        if m == 0:
+            return plan
+        more: list[tuple[int, list[tuple[int, int]], bytes]] = []
+        rest = _hill_climb(here, exp, tick, counts, stuck=more)
+        if rest is not None:
+            return plan + rest
+        m, prefix, cells = more[-1]
+        plan.extend(prefix)
+        stuck.append((m, list(plan), cells))
 
 
 def _valid_plan(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]]) -> bool:
