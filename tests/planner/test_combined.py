@@ -16,7 +16,7 @@ from tube_planner_daemon.motion import ArmMotion, interpolate_path, tilt_of
 from tube_planner_daemon.planning_world import PlanningWorld
 from tube_planner_daemon.task import TaskMove
 
-from conftest import rack_at, state_of
+from planner_scenes import rack_at, state_of
 
 ORDER = ["open", "approach", "descend_pick", "grip", "lift", "transit", "descend_place", "release", "retreat"]
 HELD = {"lift", "transit", "descend_place"}

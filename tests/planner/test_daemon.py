@@ -10,7 +10,7 @@ import yaml
 from tube_common.plan import move_plan_to_dict
 from tube_planner_daemon.daemon import PlannerDaemon
 
-from conftest import TYPES
+from planner_scenes import TYPES
 
 STATE = {
     "racks": [{

@@ -10,7 +10,7 @@ from tube_planner_daemon.grasp_reasoning import Outcome, check_pose, reason_gras
 from tube_planner_daemon.grasps import load_grasp_table
 from tube_planner_daemon.planning_world import PlanningWorld
 
-from conftest import rack_at
+from planner_scenes import rack_at
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from tube_planner_daemon.grasps import T_tube_tcp, load_grasp_table
 from tube_planner_daemon.motion import ArmMotion, TiltConstraint, interpolate_path, tilt_of
 from tube_planner_daemon.planning_world import PlanningWorld
 
-from conftest import rack_at
+from planner_scenes import rack_at
 
 
 @settings(max_examples=50, deadline=None)

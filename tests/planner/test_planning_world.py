@@ -10,7 +10,7 @@ from tube_common.plan import Arm, HoleRef
 from tube_planner_daemon.planning_world import PlanningWorld
 from tube_planner_daemon.transforms import make_transform, rot_x
 
-from conftest import rack_at
+from planner_scenes import rack_at
 
 
 @pytest.fixture(scope="module")
