@@ -11,7 +11,7 @@ What an operator sees (all in the world frame):
   faulted; a faulted move stays red until the next plan), the moves still to run are drawn in
   their arm's colour (left blue, right orange).
 - ``exec_current``: for the current move, a sphere at the pick (id 0) and one at the place (id 1), and a text label above the place (id 2): ``move k/n <type> <from> -> <to>``.
-- ``exec_status``: one text (id 0) above the rack: job phase and progress.
+- ``exec_status``: one text (id 0) on the table in front of the rack: job phase and progress.
 
 Every array starts with a ``DELETEALL`` marker, so that markers of an earlier plan never linger;
 namespaces and ids are stable, so rviz updates markers in place.
@@ -26,7 +26,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from tube_common.errors import StateError
+from tube_common.errors import TubeError
 from tube_common.plan import Arm, GripperStep, JointPathStep, MovePlan
 
 __all__ = [
@@ -115,7 +115,7 @@ def move_endpoints(move: MovePlan, tcp_position_m: Callable[[Arm, Sequence[float
         tcp_position_m: forward kinematics: ``(arm, q [rad], 7 values) -> (x, y, z)`` [m], world.
 
     Raises:
-        StateError: the move has no grip followed by a release of its arm, or no joint waypoint
+        TubeError: the move has no grip followed by a release of its arm, or no joint waypoint
             before either (not a pick-and-place).
     """
     last_q: tuple[float, ...] | None = None
@@ -132,7 +132,7 @@ def move_endpoints(move: MovePlan, tcp_position_m: Callable[[Arm, Sequence[float
             elif step.command == "open" and pick_q is not None and place_q is None and last_q is not None:
                 place_q = last_q
     if pick_q is None or place_q is None:
-        raise StateError(
+        raise TubeError(
             f"move {move.from_hole} -> {move.to_hole}: no grip followed by a release of the "
             f"{move.arm.value} gripper after a joint path; cannot place its marker"
         )
@@ -174,10 +174,10 @@ class PlanProgress:
         of that same move: the next move, ``verify`` or looking again.
 
         Raises:
-            StateError: ``phase`` is not one of :data:`PHASES`.
+            TubeError: ``phase`` is not one of :data:`PHASES`.
         """
         if phase not in PHASES:
-            raise StateError(f"unknown progress phase {phase!r}; expected one of {', '.join(PHASES)}")
+            raise TubeError(f"unknown progress phase {phase!r}; expected one of {', '.join(PHASES)}")
         k = int(move_index)
         n_done = self.n_done
         same_move = k == self.current and phase in ("execute", "recover")
@@ -196,7 +196,7 @@ def build_exec_markers(
     moves: Sequence[MovePlan],
     endpoints: Sequence[MoveEndpoints],
     progress: PlanProgress,
-    status_anchor_m: XYZ = (0.40, 0.0, 0.32),
+    status_anchor_m: XYZ = (0.58, 0.0, 0.02),
 ) -> list[ExecMarker]:
     """The markers for a plan and the executive's progress through it.
 
@@ -211,10 +211,10 @@ def build_exec_markers(
         markers when a move is current, and the ``exec_status`` text.
 
     Raises:
-        StateError: ``endpoints`` does not match ``moves``.
+        TubeError: ``endpoints`` does not match ``moves``.
     """
     if len(endpoints) != len(moves):
-        raise StateError(f"{len(endpoints)} move endpoints for {len(moves)} moves")
+        raise TubeError(f"{len(endpoints)} move endpoints for {len(moves)} moves")
     n = len(moves)
     current = progress.current if 0 <= progress.current < n else -1
     out = [ExecMarker("", 0, "delete_all")]
@@ -331,7 +331,7 @@ class ExecMarkers:
             try:
                 ends.append(move_endpoints(m, self._tcp))
                 kept.append(m)
-            except StateError as exc:
+            except TubeError as exc:
                 self._rospy.logwarn("tube_exec markers: %s", exc)
         with self._lock:
             self._moves, self._endpoints = tuple(kept), tuple(ends)
@@ -343,7 +343,7 @@ class ExecMarkers:
         with self._lock:
             try:
                 self._progress = self._progress.advance(phase, move_index, n_moves)
-            except StateError as exc:
+            except TubeError as exc:
                 self._rospy.logwarn("tube_exec markers: %s", exc)
                 return
             self._publish_locked()
@@ -395,6 +395,6 @@ class ExecMarkers:
                 m.scale.z = s.scale_m
                 m.text = s.text
             else:
-                raise StateError(f"marker kind {s.kind!r} has no rviz form")
+                raise TubeError(f"marker kind {s.kind!r} has no rviz form")
             arr.markers.append(m)
         return arr

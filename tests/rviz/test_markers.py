@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tube_common.errors import StateError
+from tube_common.errors import TubeError
 from tube_common.plan import Arm, GraspSpec, GripperStep, HoleRef, JointPathStep, MovePlan
 from tube_exec.markers import (
     ARM_RGBA,
@@ -67,7 +67,7 @@ def test_a_move_without_grip_and_release_is_refused():
     m = _move(0)
     no_release = MovePlan(m.tube_type, m.from_hole, m.to_hole, m.arm, m.grasp,
                           tuple(s for s in m.steps if s.name != "release"))
-    with pytest.raises(StateError, match="no grip followed by a release"):
+    with pytest.raises(TubeError, match="no grip followed by a release"):
         move_endpoints(no_release, _fake_fk)
 
 
@@ -77,7 +77,7 @@ def test_the_other_arms_steps_do_not_count():
         GripperStep(s.name, Arm.RIGHT, s.command, s.width_m, s.force_n, s.expect_object)
         if isinstance(s, GripperStep) else s for s in m.steps
     )
-    with pytest.raises(StateError):
+    with pytest.raises(TubeError):
         move_endpoints(MovePlan(m.tube_type, m.from_hole, m.to_hole, m.arm, m.grasp, other), _fake_fk)
 
 
@@ -150,9 +150,9 @@ def test_no_plan_gives_delete_all_and_the_status_only():
 
 def test_bad_arguments_are_refused():
     moves, ends = _plan(2)
-    with pytest.raises(StateError, match="2 moves"):
+    with pytest.raises(TubeError, match="2 moves"):
         build_exec_markers(moves, ends[:1], PlanProgress())
-    with pytest.raises(StateError, match="unknown progress phase"):
+    with pytest.raises(TubeError, match="unknown progress phase"):
         PlanProgress().advance("dancing", 0, 2)
 
 
