@@ -4,6 +4,7 @@ arrange:
   max_rescans: 2            # extra scans when vision reports unknown holes
   verify_every_move: false  # true: look again after every move (slower; the end check always runs)
   tube_log: runs/tube_log.jsonl   # append-only JSON lines; relative to the working directory
+  captured_goals: runs/captured_goals.yaml   # goals read from racks by /tube_exec/capture_goal
 services:
   recognise: /tube_vision/recognise
   plan: /tube_planner/plan

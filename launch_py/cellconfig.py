@@ -45,5 +45,6 @@ def make_cell_config(dst: Path) -> Path:
     (dst / "gripper.yaml").write_text(yaml.safe_dump(grip, sort_keys=False))
     arrange = yaml.safe_load((dst / "arrange.yaml").read_text())
     arrange["arrange"]["tube_log"] = str(dst.parent / "tube_log.jsonl")
+    arrange["arrange"]["captured_goals"] = str(dst.parent / "captured_goals.yaml")
     (dst / "arrange.yaml").write_text(yaml.safe_dump(arrange, sort_keys=False))
     return dst

@@ -6,8 +6,8 @@ The ``goal_pattern`` of an arrange request is one of:
   ``;`` (spaces are ignored), e.g. ``"111..2222;111..2222;..."``;
 - a YAML mapping ``{rack_name: rows, ...}`` for several racks;
 - the name of a pattern in ``config/goals.yaml``;
-- ``from_rack``: the goal is read from a rack under the sensor (resolved by the caller, which
-  passes the scanned rows in as a named pattern).
+- ``from_rack`` (or any name given to ``/tube_exec/capture_goal``): a pattern read from a rack
+  placed under the sensor earlier (seed Text S1, item 2), see :func:`goal_from_rows`.
 
 Every problem raises :class:`GoalError` with one line that names it; nothing has moved then.
 """
@@ -22,7 +22,7 @@ import yaml
 from tube_common.config import config_dir, load_yaml
 from tube_common.errors import TubeError
 
-__all__ = ["GoalError", "load_named_goals", "resolve_goal", "GOAL_CHARS"]
+__all__ = ["GoalError", "load_named_goals", "resolve_goal", "goal_from_rows", "CapturedGoals", "GOAL_CHARS"]
 
 GOAL_CHARS = frozenset(".*123456789")
 
@@ -136,3 +136,42 @@ def resolve_goal(
     if missing:
         raise GoalError(f"goal gives no grid for rack '{missing[0]}' (every rack needs one)")
     return goals
+
+
+def goal_from_rows(rows: tuple[str, ...]) -> tuple[str, ...]:
+    """The goal a scanned rack shows: a tube of type t admits only t there; an empty hole admits none.
+
+    Raises:
+        GoalError: the scan has unknown holes (``?``) or no tube at all.
+    """
+    for r, row in enumerate(rows):
+        if "?" in row:
+            raise GoalError(f"the goal rack's row {r} has unknown holes ('?'): scan it again")
+    if not any(ch in "123456789" for row in rows for ch in row):
+        raise GoalError("the goal rack holds no tube: nothing to read a pattern from")
+    return tuple(rows)
+
+
+class CapturedGoals:
+    """Goal patterns captured from racks, kept in a YAML file (name -> rows joined by new lines)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+
+    def load(self) -> dict[str, str]:
+        if not self.path.exists():
+            return {}
+        raw = load_yaml(self.path)
+        return {str(k): str(v) for k, v in (raw or {}).items()} if isinstance(raw, dict) else {}
+
+    def save(self, name: str, rows: tuple[str, ...]) -> None:
+        import re
+
+        if not re.fullmatch(r"[a-z0-9_]+", name):
+            raise GoalError(f"goal name {name!r} must be [a-z0-9_]+")
+        goals = self.load()
+        goals[name] = "\n".join(rows)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(yaml.safe_dump(goals, sort_keys=True, default_style="|"), encoding="utf-8")
+        tmp.replace(self.path)

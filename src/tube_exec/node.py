@@ -9,6 +9,8 @@ Interfaces (names are part of the product):
 - action ``/tube_exec/arrange_action`` (``tube_arrange/ArrangeAction``): feedback and cancel.
 - topic ``/tube_exec/progress`` (``tube_arrange/ArrangeProgress``), latched.
 - topic ``/tube_exec/faults`` (``tube_arrange/Fault``).
+- service ``/tube_exec/capture_goal`` (``tube_arrange/CaptureGoal``): read a goal pattern from a
+  rack under the sensor, for ``goal_pattern: from_rack`` (or the name given).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from tube_exec.arrange import (
     PlanReply,
 )
 from tube_exec.conversions import goals_to_yaml, move_to_msg, moves_from_msgs, observation_from_state_yaml
+from tube_exec.goals import CapturedGoals, GoalError, goal_from_rows, load_named_goals
 from tube_exec.tube_log import TubeLog
 
 __all__ = ["main", "load_arrange_config", "ArrangeConfig"]
@@ -49,6 +52,7 @@ class ArrangeConfig:
             verify_every_move=bool(a.get("verify_every_move", False)),
         )
         self.tube_log = Path(str(a.get("tube_log", "runs/tube_log.jsonl")))
+        self.captured_goals = Path(str(a.get("captured_goals", "runs/captured_goals.yaml")))
         self.srv_recognise = str(s.get("recognise", "/tube_vision/recognise"))
         self.srv_plan = str(s.get("plan", "/tube_planner/plan"))
         self.srv_report = str(s.get("report_failure", "/tube_planner/report_failure"))
@@ -137,14 +141,15 @@ class ExecNode:
     def __init__(self, rospy: Any, cfg: ArrangeConfig, executor: Any) -> None:
         import actionlib
         from tube_arrange.msg import ArrangeAction, ArrangeFeedback, ArrangeProgress, ArrangeResult, Fault
-        from tube_arrange.srv import Arrange, ArrangeResponse
+        from tube_arrange.srv import Arrange, ArrangeResponse, CaptureGoal, CaptureGoalResponse
 
         self._rospy = rospy
         self._cfg = cfg
         self._executor = executor
         self._busy = threading.Lock()
         self._msg = dict(Progress=ArrangeProgress, Fault=Fault, Feedback=ArrangeFeedback,
-                         Result=ArrangeResult, Response=ArrangeResponse)
+                         Result=ArrangeResult, Response=ArrangeResponse, Capture=CaptureGoalResponse)
+        self._captured = CapturedGoals(cfg.captured_goals)
         self._job_id = ""
         self._feedback_fn = None
         self._progress_pub = rospy.Publisher("/tube_exec/progress", ArrangeProgress, queue_size=20, latch=True)
@@ -153,6 +158,7 @@ class ExecNode:
         self._planner = RosPlanner(rospy, cfg.srv_plan, cfg.srv_report, cfg.wait_s, executor.joint_state_msg)
         self._log = TubeLog(cfg.tube_log)
         self._srv = rospy.Service("/tube_exec/arrange", Arrange, self._on_service)
+        self._capture_srv = rospy.Service("/tube_exec/capture_goal", CaptureGoal, self._on_capture)
         self._action = actionlib.SimpleActionServer(
             "/tube_exec/arrange_action", ArrangeAction, execute_cb=self._on_action, auto_start=False
         )
@@ -173,8 +179,10 @@ class ExecNode:
 
     # -- jobs ---------------------------------------------------------------------------------
     def _run(self, req: ArrangeRequest, cancel: threading.Event) -> ArrangeReport:
+        named = load_named_goals()
+        named.update(self._captured.load())  # patterns read from racks (from_rack, ...)
         job = ArrangeJob(self._perception, self._planner, self._executor, self._log,
-                         self._cfg.settings, progress=self._publish_progress)
+                         self._cfg.settings, named_goals=named, progress=self._publish_progress)
         return job.run(req, cancel)
 
     def _on_service(self, req):
@@ -187,6 +195,30 @@ class ExecNode:
         finally:
             self._busy.release()
         return resp_cls(**_report_fields(report))
+
+    def _on_capture(self, req):
+        resp = self._msg["Capture"]
+        name = req.name or "from_rack"
+        if not self._busy.acquire(blocking=False):
+            return resp(ok=False, message="busy: an arrange job is running; capture the goal when it ends")
+        try:
+            obs = self._perception.recognise()
+            if not obs.ok:
+                return resp(ok=False, message=f"recognition failed: {obs.message}")
+            if len(obs.racks) != 1:
+                return resp(ok=False, message=f"place exactly one goal rack under the sensor (seen: "
+                                              f"{', '.join(sorted(obs.racks)) or 'none'})")
+            (rows,) = obs.racks.values()
+            try:
+                goal = goal_from_rows(tuple(rows))
+                self._captured.save(name, goal)
+            except GoalError as exc:
+                return resp(ok=False, message=str(exc))
+            text = ";".join(goal)
+            self._rospy.loginfo("captured goal %s: %s", name, text)
+            return resp(ok=True, message=f"goal {name!r} captured; arrange with goal_pattern: {name}", goal=text)
+        finally:
+            self._busy.release()
 
     def _on_action(self, goal) -> None:
         if not self._busy.acquire(blocking=False):

@@ -55,6 +55,36 @@ def test_arrange_by_rosservice_matches_the_goal_by_ground_truth(cell):
     assert not bad["success"] and bad["message"] == (
         "bad goal: goal for rack 'main' has 2 rows, the rack has 5; nothing moved")
     assert cell.ground_truth()["racks"] == truth["racks"]
+    # The goal read from a rack under the sensor (seed Text S1, item 2): this rack, as it is now.
+    cap = cell.rosservice("/tube_exec/capture_goal", "{name: ''}")
+    assert cap["ok"], cap["message"]
+    again = cell.rosservice("/tube_exec/arrange", "{goal_pattern: from_rack}")
+    assert again["success"] and again["n_moves"] == 0 and "already arranged" in again["message"]
+
+
+def test_action_cancel_stops_safely_and_loses_no_tube(cell):
+    """tube-arrange (the action client with its progress bar); Ctrl-C during the first move."""
+    import signal
+    import subprocess
+    import time
+
+    proc = subprocess.Popen([str(REPO / ".venv" / "bin" / "tube-arrange"), GOAL], env=cell.env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    deadline = time.monotonic() + 180
+    for line in proc.stdout:
+        lines.append(line)
+        if "execute" in line and "move 1/" in line:
+            time.sleep(1.0)  # somewhere inside the first move
+            proc.send_signal(signal.SIGINT)
+            break
+        assert time.monotonic() < deadline, "".join(lines)
+    out, _ = proc.communicate(timeout=180)
+    text = "".join(lines) + out
+    assert proc.returncode == 1, text
+    assert "FAILED: cancelled by the operator; robot stopped safely" in text
+    truth = cell.ground_truth()
+    assert tubes_accounted(truth) == N_TUBES and not truth["loose_tubes"], truth
 
 
 @pytest.mark.parametrize(

@@ -56,3 +56,35 @@ def test_shipped_named_goals_are_valid_for_their_racks():
         shapes = {k: (5, 10) for k in value} if isinstance(value, dict) else {"main": (5, 10)}
         goals = resolve_goal(name, shapes, named)
         assert all(len(rows) == 5 and all(len(r) == 10 for r in rows) for rows in goals.values())
+
+
+def test_goal_read_from_a_rack_and_kept(tmp_path):
+    from tube_exec.goals import CapturedGoals, goal_from_rows
+
+    rows = goal_from_rows(("1.2", "..3"))
+    store = CapturedGoals(tmp_path / "goals.yaml")
+    store.save("from_rack", rows)
+    named = store.load()
+    assert resolve_goal("from_rack", {"main": (2, 3)}, named) == {"main": ("1.2", "..3")}
+
+
+@pytest.mark.parametrize(
+    "rows, message",
+    [
+        (("1?2", "..3"), "the goal rack's row 0 has unknown holes ('?'): scan it again"),
+        (("...", "..."), "the goal rack holds no tube: nothing to read a pattern from"),
+    ],
+)
+def test_goal_from_a_rack_refuses_what_it_cannot_read(rows, message):
+    from tube_exec.goals import goal_from_rows
+
+    with pytest.raises(GoalError) as exc:
+        goal_from_rows(rows)
+    assert str(exc.value) == message
+
+
+def test_captured_goal_names_are_checked(tmp_path):
+    from tube_exec.goals import CapturedGoals
+
+    with pytest.raises(GoalError, match="must be"):
+        CapturedGoals(tmp_path / "g.yaml").save("Bad Name", ("1",))
