@@ -4,7 +4,8 @@ Instances: 5x10 racks with 2-4 tube types, goal patterns of four shapes (column 
 alternating columns, row bands, column blocks mixed with ``*``) and 6 to 45 tubes placed
 at random; and two-rack separations (a 5x10 source rack whose goal keeps type 1, an empty
 5x10 target rack whose goal takes the other types). Per size: solved %, median and p95
-time, median ``n_moves / lower_bound``, optimal % (proved), and the failures.
+time, median ``n_moves / lower_bound``, optimal % (proved), and the failures; "solved % of
+the rest" counts only the instances not proved infeasible (feasible or unknown).
 
 Usage:
     .venv/bin/python bench/task_planner.py            # full run (about 10 minutes)
@@ -15,6 +16,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import random
 import statistics
@@ -107,9 +109,9 @@ def _pct(values: list[float], q: float) -> float:
 def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: bool, kinds: list[str]) -> list[str]:
     """Run the benchmark; return the markdown table lines."""
     lines = [
-        "| instances | tubes | n | solved % | infeasible | timeout | median time [s] | p95 time [s] "
-        "| median n_moves/lower_bound | max n_moves/lower_bound | optimal % |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| instances | tubes | n | solved % | infeasible (proved) | solved % of the rest | timeout "
+        "| median time [s] | p95 time [s] | median n_moves/lower_bound | max n_moves/lower_bound | optimal % |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for kind in kinds:
         for size in sizes:
@@ -140,7 +142,8 @@ def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: b
             ratio_max = f"{max(ratios):.3f}" if ratios else "-"
             lines.append(
                 f"| {'5x10' if kind == 'single' else '5x10 -> new 5x10'} | {size} | {per_size} "
-                f"| {100 * solved / per_size:.0f} | {infeasible} | {timeouts} "
+                f"| {100 * solved / per_size:.0f} | {infeasible} "
+                f"| {(f'{100 * solved / (per_size - infeasible):.0f}') if per_size > infeasible else '-'} | {timeouts} "
                 f"| {statistics.median(times):.3f} | {_pct(times, 0.95):.3f} | {ratio_med} | {ratio_max} "
                 f"| {100 * proved / max(solved, 1):.0f} |"
             )
@@ -162,11 +165,13 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [int(s) for s in args.sizes.split(",") if s]
     kinds = [k for k in args.kinds.split(",") if k]
     t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]
     lines = run(sizes, per_size, args.seed, args.timeout, args.optimal, kinds)
     mode = "optimal" if args.optimal else "fast (default)"
     print(f"task planner benchmark: mode {mode}, seed {args.seed}, timeout {args.timeout:g} s, "
           f"python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-          f"total {time.perf_counter() - t0:.0f} s\n")
+          f"total {time.perf_counter() - t0:.0f} s, {os.cpu_count()} cpus, load average {load0:.1f} at start "
+          f"and {os.getloadavg()[0]:.1f} at the end\n")
     print("\n".join(lines))
     return 0
 

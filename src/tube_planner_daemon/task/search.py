@@ -370,7 +370,8 @@ class _Expander:
         self.use_wm = not self.compiled.empty
         self.real = self.lay.real_mask
         self.evaluated = 0
-        self.dig = False
+        self.dig = False  # digging: only tubes near misplaced ones move, guide _dig_guide
+        self.dig_dest = False  # digging guide also counts opening a destination hole per type
         stride = self.lay.stride
         self.pattern_masks: dict[int, tuple[int, ...]] = {}
         for i, hole in enumerate(self.lay.holes):
@@ -447,7 +448,12 @@ class _Expander:
                     continue
                 occ_c = occ_s | lowd
                 if self.dig:
-                    out.append((s, d, bytes(child), m1, self._dig_guide(occ_c, m1, mis_wo if d_ok else mis_wo | lowd)))
+                    mis_c = mis_wo if d_ok else mis_wo | lowd
+                    types_c = (
+                        [t for t, mt in mis_t.items() if (mt & ~low if t == k else mt) or (t == k and not d_ok)]
+                        if self.dig_dest else ()
+                    )
+                    out.append((s, d, bytes(child), m1, self._dig_guide(occ_c, m1, mis_c, types_c)))
                     continue
                 a0 = accessible_mask(lay, occ_c)
                 # a1: holes whose blocking tubes could all be picked now (one move each)
@@ -467,10 +473,11 @@ class _Expander:
         return m, out
 
 
-    def _dig_guide(self, occ: int, m: int, misplaced: int) -> int:
+    def _dig_guide(self, occ: int, m: int, misplaced: int, types: list[int] | tuple[int, ...] = ()) -> int:
         """Guide for digging out a few buried tubes: ``m`` plus, per misplaced tube, the cheapest
         of its filter patterns, where a tube standing in it costs 1 if it can be picked now
-        and 3 if it is buried itself."""
+        and 3 if it is buried itself; plus, per type in ``types`` (those with misplaced
+        tubes), the same cost for the cheapest empty hole admitting it (2 if none is empty)."""
         total = m
         masks = self.pattern_masks
         hard = occ & ~accessible_mask(self.lay, occ)
@@ -478,6 +485,17 @@ class _Expander:
             low = misplaced & -misplaced
             misplaced ^= low
             total += min((occ & mk).bit_count() + 2 * (hard & mk).bit_count() for mk in masks[low.bit_length() - 1])
+        empty = self.real & ~occ
+        for t in types:
+            e = empty & self.admit[t]
+            best = 2
+            while e and best:
+                low = e & -e
+                e ^= low
+                c = min((occ & mk).bit_count() + 2 * (hard & mk).bit_count() for mk in masks[low.bit_length() - 1])
+                if c < best:
+                    best = c
+            total += best
         return total
 
 
@@ -633,8 +651,9 @@ def _climb_escaping(  # type: ignore[no-untyped-def]
     stuck: list[tuple[int, list[tuple[int, int]], bytes]],
 ) -> list[tuple[int, int]] | None:
     """Continue a stuck hill-climb: from the stuck state (the last entry of ``stuck``), a
-    bounded best-first search for any state with fewer misplaced tubes -- first digging
-    (:meth:`_Expander._dig_guide`, only tubes near the misplaced ones move), then plain --
+    bounded best-first search for any state with fewer misplaced tubes -- digging
+    (:meth:`_Expander._dig_guide`, only tubes near the misplaced ones move), digging with
+    the cost of opening a destination hole, then plain --
     for each budget of :data:`_ESCAPE_BUDGETS`; then hill-climbing again, and so on. Every
     round lowers the misplaced count, so this ends. Returns the whole plan from ``start``
     as (src, dst) pairs, or None when an escape fails within every budget (new stuck
@@ -645,12 +664,12 @@ def _climb_escaping(  # type: ignore[no-untyped-def]
     while True:
         esc = None
         for budget in _ESCAPE_BUDGETS:
-            for dig in (True, False):
-                exp.dig = dig
+            for dig, dest in ((True, False), (True, True), (False, False)):
+                exp.dig, exp.dig_dest = dig, dest
                 try:
                     esc = _best_first(TaskState(lay, cells), exp, w, tick, counts, until_m=m, max_expanded=budget)
                 finally:
-                    exp.dig = False
+                    exp.dig = exp.dig_dest = False
                 if esc is not None:
                     break
             if esc is not None:
