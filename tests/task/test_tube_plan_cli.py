@@ -34,6 +34,7 @@ racks:
 """
 
 INFEASIBLE = "racks:\n  - name: main\n    state: [ '122', '2.2', '222' ]\n    goal: [ '.**', '*1*', '***' ]\n"
+FROZEN = "racks:\n  - name: main\n    state: [ '11111', '11211', '11111', '11111' ]\n    goal: [ '*****', '**1**', '*****', '*****' ]\n"
 OVER_CAPACITY = "racks:\n  - name: main\n    state: '1 1 .'\n    goal: '1 . .'\n"
 RAGGED = "racks:\n  - name: main\n    state: |\n      1 . .\n      . .\n    goal: |\n      * * *\n      * * *\n"
 
@@ -80,6 +81,15 @@ def test_infeasible_exits_1(tmp_path):
     assert d["status"] == "infeasible" and d["moves"] == [] and d["reason"].startswith("no sequence of legal moves")
     proc = run(tmp_path, INFEASIBLE)
     assert proc.returncode == 1 and proc.stdout.startswith("infeasible: no sequence of legal moves")
+
+
+def test_frozen_tube_is_infeasible_without_search(tmp_path):
+    proc = run(tmp_path, FROZEN)
+    assert proc.returncode == 1 and proc.stderr == ""
+    assert proc.stdout.strip() == (
+        "infeasible: tube '2' at main[1,2] can never be picked: every filter pattern around it holds a "
+        "tube that can never move (1 misplaced tubes are frozen, 16 tubes in all)"
+    )
 
 
 def test_timeout_exits_1(tmp_path):
