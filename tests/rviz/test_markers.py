@@ -159,7 +159,7 @@ def test_bad_arguments_are_refused():
 _report = st.tuples(st.sampled_from(PHASES), st.integers(-1, 9))
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=80, deadline=None, derandomize=True)
 @given(n=st.integers(0, 8), reports=st.lists(_report, max_size=12))
 def test_ids_stable_and_unique_delete_all_first_at_most_one_current(n, reports):
     moves, ends = _plan(n)
