@@ -220,7 +220,7 @@ def test_crowded_rack_where_plain_hill_climbing_gets_stuck_is_solved_by_escapes(
     # 35 tubes on a 5x10 rack, goal in row bands: the deterministic hill-climb gets stuck on
     # a plateau; bounded digging escapes (search._climb_escaping) carry it to the goal
     from tube_planner_daemon.task import WeightMap
-    from tube_planner_daemon.task.search import _Expander, _climb_escaping, _hill_climb
+    from tube_planner_daemon.task.search import _Expander, _climb_escaping, _hill_climb, _plan_moves
 
     p = problem((
         "main",
@@ -232,7 +232,8 @@ def test_crowded_rack_where_plain_hill_climbing_gets_stuck_is_solved_by_escapes(
     stuck: list = []
     counts = {"expanded": 0, "best": s.misplaced()}
     assert _hill_climb(s, exp, lambda: None, counts, stuck=stuck) is None and stuck
-    pairs = _climb_escaping(s, exp, 2.0, lambda: None, counts, stuck)
+    pairs = _climb_escaping(s, exp, 2.0, lambda: None, counts, stuck, stuck[-1])
+    assert replay(s, _plan_moves(s, pairs)).is_solved()
     assert pairs is not None
     res = plan_task(p, timeout_s=120.0)
     assert res.solved and res.n_moves >= res.lower_bound == 25

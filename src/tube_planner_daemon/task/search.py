@@ -521,6 +521,10 @@ class _Budget(Exception):
     """The time or expansion budget is spent (internal control flow)."""
 
 
+class _EscapeOver(Exception):
+    """The share of the time budget for escaping plateaus is spent (internal control flow)."""
+
+
 def _search_fast(
     start: TaskState,
     wm: WeightMap,
@@ -534,7 +538,9 @@ def _search_fast(
 
     Stage 1 (:func:`_hill_climb`, then up to :data:`_RESTARTS` seeded, randomised restarts
     within a budget): the shortest plan found, detours removed by :func:`_shorten`.
-    Stage 2, only if every climb got stuck: a weighted best-first search (priority
+    Stage 2, only if every climb got stuck: :func:`_climb_escaping` from the stuck state
+    with the fewest misplaced tubes, within :data:`_ESCAPE_SHARE` of the time budget.
+    Stage 3, only if that fails too: a weighted best-first search (priority
     ``g + w * guide``) from the stuck state with the fewest misplaced tubes (digging first
     when at most :data:`_DIG_MAX` remain); it is complete, so exhausting it proves
     infeasibility.
@@ -574,9 +580,6 @@ def _search_fast(
     stuck: list[tuple[int, list[tuple[int, int]], bytes]] = []
     try:
         best = _hill_climb(start, exp, tick, counts, stuck=stuck)
-        if best is None and stuck:
-            # stuck on a plateau: escape with bounded digging searches and climb on
-            best = _climb_escaping(start, exp, w, tick, counts, stuck)
         # randomised restarts: keep the shortest plan; stop early once the bound is met
         attempt = 0
         # restarts may spend _RESTART_FACTOR times the expansions of the first climb (so that
@@ -599,6 +602,23 @@ def _search_fast(
                 best = plan
     except _Budget:
         if best is None and not stuck:
+            return budget_result()
+    if best is None and stuck:
+        # every climb got stuck on a plateau: from the stuck state nearest to the goal, escape
+        # with bounded searches and climb on, within a share of the time budget
+        escape_until = t0 + _ESCAPE_SHARE * timeout_s
+
+        def escape_tick() -> None:
+            tick()
+            if counts["expanded"] % 16 == 0 and time.monotonic() > escape_until:
+                raise _EscapeOver
+
+        try:
+            entry = min(stuck, key=lambda e: (e[0], len(e[1])))
+            best = _climb_escaping(start, exp, w, escape_tick, counts, stuck, entry)
+        except _EscapeOver:
+            best = None
+        except _Budget:
             return budget_result()
     pairs = best
     try:
@@ -640,6 +660,7 @@ def _search_fast(
 
 
 _ESCAPE_BUDGETS = (1500, 6000)  #: expansions of each escape search, digging first, then plain
+_ESCAPE_SHARE = 0.7  #: escapes stop at this share of the time budget (the complete fallback follows)
 
 
 def _climb_escaping(  # type: ignore[no-untyped-def]
@@ -649,8 +670,10 @@ def _climb_escaping(  # type: ignore[no-untyped-def]
     tick: Any,
     counts: dict[str, int],
     stuck: list[tuple[int, list[tuple[int, int]], bytes]],
+    entry: tuple[int, list[tuple[int, int]], bytes],
 ) -> list[tuple[int, int]] | None:
-    """Continue a stuck hill-climb: from the stuck state (the last entry of ``stuck``), a
+    """Continue a stuck hill-climb: from the stuck state ``entry`` (misplaced count, moves
+    from ``start``, cells), a
     bounded best-first search for any state with fewer misplaced tubes -- digging
     (:meth:`_Expander._dig_guide`, only tubes near the misplaced ones move), digging with
     the cost of opening a destination hole, then plain --
@@ -659,7 +682,7 @@ def _climb_escaping(  # type: ignore[no-untyped-def]
     as (src, dst) pairs, or None when an escape fails within every budget (new stuck
     states are appended to ``stuck`` for the complete fallback)."""
     lay = start.layout
-    m, prefix, cells = stuck[-1]
+    m, prefix, cells = entry
     plan = list(prefix)
     while True:
         esc = None
