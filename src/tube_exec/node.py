@@ -33,6 +33,7 @@ from tube_exec.arrange import (
 )
 from tube_exec.conversions import goals_to_yaml, move_to_msg, moves_from_msgs, observation_from_state_yaml
 from tube_exec.goals import CapturedGoals, GoalError, goal_from_rows, load_named_goals
+from tube_exec.markers import ExecMarkers
 from tube_exec.tube_log import TubeLog
 
 __all__ = ["main", "load_arrange_config", "ArrangeConfig"]
@@ -155,7 +156,9 @@ class ExecNode:
         self._progress_pub = rospy.Publisher("/tube_exec/progress", ArrangeProgress, queue_size=20, latch=True)
         self._fault_pub = rospy.Publisher("/tube_exec/faults", Fault, queue_size=20)
         self._perception = RosPerception(rospy, cfg.srv_recognise)
-        self._planner = RosPlanner(rospy, cfg.srv_plan, cfg.srv_report, cfg.wait_s, executor.joint_state_msg)
+        self._markers = ExecMarkers(rospy)  # the plan in rviz, the current move highlighted
+        self._planner = self._markers.watch_planner(
+            RosPlanner(rospy, cfg.srv_plan, cfg.srv_report, cfg.wait_s, executor.joint_state_msg))
         self._log = TubeLog(cfg.tube_log)
         self._srv = rospy.Service("/tube_exec/arrange", Arrange, self._on_service)
         self._capture_srv = rospy.Service("/tube_exec/capture_goal", CaptureGoal, self._on_capture)
@@ -170,6 +173,7 @@ class ExecNode:
         m = self._msg["Progress"](stamp=self._rospy.Time.now(), job_id=self._job_id, phase=phase,
                                   move_index=k, n_moves=n, n_replans=n_replans, message=message)
         self._progress_pub.publish(m)
+        self._markers.on_progress(phase, k, n)
         if phase == "recover":
             name, _, cause = message.partition(": ")
             self._fault_pub.publish(self._msg["Fault"](stamp=m.stamp, name=name, arm="", move_index=k, cause=cause))
