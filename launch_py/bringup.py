@@ -31,7 +31,7 @@ from urllib.parse import urlparse
 from tube_common.errors import TubeError
 from yumi_sim.scene import default_scene_path, load_scene
 
-__all__ = ["NodeSpec", "cell_nodes", "find_robot_state_publisher", "Launcher", "main"]
+__all__ = ["NodeSpec", "cell_nodes", "find_robot_state_publisher", "stop_group", "Launcher", "main"]
 
 REPO = Path(__file__).resolve().parents[1]
 RVIZ_CONFIG = REPO / "launch_py" / "rviz" / "cell.rviz"
@@ -61,6 +61,27 @@ class NodeSpec:
     ready: Callable[[], bool] | None = field(default=None, compare=False)
     ready_timeout_s: float = 60.0
     required: bool = True
+
+
+def stop_group(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
+    """Stop a child started in its own session: SIGINT, then SIGTERM, then SIGKILL to its whole
+    process group (nothing it started survives); returns its exit code."""
+    for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+        if proc.poll() is not None:
+            break
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(wait)
+        except subprocess.TimeoutExpired:
+            continue
+    try:  # anything the child left behind in its group
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    return proc.wait()
 
 
 def find_robot_state_publisher() -> str:
@@ -188,21 +209,7 @@ class Launcher:
     def stop_all(self, timeout_s: float = 10.0) -> None:
         """Stop every child, newest first: SIGINT, then SIGTERM, then SIGKILL to its group."""
         for name, proc, _ in reversed(self.procs):
-            for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-                if proc.poll() is not None:
-                    break
-                try:
-                    os.killpg(proc.pid, sig)
-                except ProcessLookupError:
-                    break
-                try:
-                    proc.wait(wait)
-                except subprocess.TimeoutExpired:
-                    continue
-            try:  # anything the child left behind in its group
-                os.killpg(proc.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
+            stop_group(proc, timeout_s)
             proc.wait()
         self.procs.clear()
 

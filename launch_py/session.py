@@ -14,7 +14,6 @@ log, and stops every process it started when it ends.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -24,29 +23,10 @@ from typing import Any
 
 import yaml
 
+from launch_py.bringup import stop_group
 from launch_py.cellconfig import REPO, free_port, make_cell_config
 
 __all__ = ["CellSession", "stop_group", "tubes_accounted", "rows_of", "goal_met_rows"]
-
-
-def stop_group(proc: subprocess.Popen, timeout_s: float = 20.0) -> int:
-    """SIGINT the process group, then SIGTERM, then SIGKILL; returns the exit code."""
-    for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        if proc.poll() is not None:
-            break
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(wait)
-        except subprocess.TimeoutExpired:
-            continue
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)  # nothing of the group survives
-    except ProcessLookupError:
-        pass
-    return proc.wait()
 
 
 def rows_of(state: Any) -> list[str]:
@@ -126,7 +106,7 @@ class CellSession:
         return yaml.safe_load(self.rosservice("/yumi_sim/get_ground_truth")["state_yaml"])
 
     def close(self) -> int:
-        return stop_group(self.proc)
+        return stop_group(self.proc, 30.0)
 
     def __enter__(self) -> "CellSession":
         return self
