@@ -21,6 +21,7 @@ $(VENV)/bin/python:
 
 $(VENV)/.pip-stamp: requirements.txt | $(VENV)/bin/python
 	@echo "setup: installing Python packages into $(VENV)"
+	@$(PY) -m pip install -q --disable-pip-version-check --upgrade "pip>=25"
 	@$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
 	@touch $@
 
