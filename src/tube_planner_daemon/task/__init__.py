@@ -4,6 +4,7 @@ ROS-free. The combined planner calls :func:`plan_task` and records failures in a
 :class:`WeightMap` before re-planning from the present :class:`TaskState`.
 """
 
+from tube_planner_daemon.task.frozen import dead_mask, frozen_mask, frozen_problem, peel_layers
 from tube_planner_daemon.task.search import FAST_WEIGHT, TaskPlanResult, TaskStatus, capacity_problem, plan_task
 from tube_planner_daemon.task.state import (
     PATTERNS,
@@ -29,7 +30,11 @@ __all__ = [
     "access_levels",
     "accessible_mask",
     "capacity_problem",
+    "dead_mask",
+    "frozen_mask",
+    "frozen_problem",
     "is_legal",
     "open_patterns",
+    "peel_layers",
     "plan_task",
 ]
