@@ -1,7 +1,6 @@
-# The default scene: one 5x10 rack in front of the robot holding 15 mixed tubes of two types (blue
-# 100 mm and purple 90 mm tall). Tubes that differ by more than ~15 mm in height block each
-# other's grasps when they stand close (the gripper body is 27 mm above the finger centre): see the
-# README; config/scenes/small.yaml mixes in the short red tubes where they have room.
+# The default scene: one 5x10 rack in front of the robot holding 15 mixed tubes of three types
+# (the layout of bench/end_to_end.py's seed 1001, arranged there in 12 moves). Not every layout
+# of mixed heights arranges: short tubes among tall ones can block the gripper body (see README).
 # A scene is a problem file (shared/spec/problem-format.md) whose racks also carry rack_type and
 # pose (world frame: x forward from the robot, y to its left, z up; metres, radians; the pose of
 # the rack frame of config/racks.yaml = centre of the rack's bottom face). goal is optional.
@@ -14,11 +13,11 @@ racks:
       xyz: [0.40, 0.0, 0.0]
       rpy: [0.0, 0.0, -1.5707963]
     state: |
-      1 . 3 . . 3 . . 1 .
-      . 3 . . 1 . . 1 . .
-      3 . . 3 . . 1 . . 3
-      . . 1 . . 3 . . 3 .
-      . . . 1 . . . . . .
+      . 3 . . . . . 2 2 .
+      2 . 1 1 . . 3 . 1 3
+      1 1 . . 2 . 2 . . .
+      . . 3 . . 1 . . . .
+      . . . . . . . . . .
     goal: |
       1 1 . . 2 2 . . 3 3
       1 1 . . 2 2 . . 3 3

@@ -35,7 +35,7 @@ def test_default_scene_is_one_mixed_rack_in_front_of_the_robot():
     rack = scene.racks[0]
     assert (rack.rack_type.rows, rack.rack_type.cols) == (5, 10)
     assert 12 <= scene.n_tubes <= 20
-    assert len({ch for _, _, ch in rack.tubes()}) >= 2  # two types, as in the seed's demo
+    assert len({ch for _, _, ch in rack.tubes()}) >= 3
     assert rack.goal is not None
     assert rack.xyz_world_m[0] > 0.25 and abs(rack.xyz_world_m[1]) < 0.05  # in front, centred
 
