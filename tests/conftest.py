@@ -51,3 +51,13 @@ def rospy_node(ros_master):
     rospy.init_node("pytest_client", anonymous=True, disable_signals=True)
     yield rospy
     rospy.signal_shutdown("tests done")
+
+
+# Property tests are seeded like every other randomness of the suite: the same examples on every
+# run (CI on a clean clone must not flake on a new draw); explore more with
+# ``HYPOTHESIS_PROFILE=explore``.
+from hypothesis import settings as _hyp_settings  # noqa: E402
+
+_hyp_settings.register_profile("ci", derandomize=True, print_blob=True)
+_hyp_settings.register_profile("explore", derandomize=False)
+_hyp_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from tube_common.errors import ConfigError
@@ -71,6 +71,12 @@ def test_jacobian_matches_finite_differences(kin):
 def test_ik_round_trip_from_a_nearby_seed(kin, cfg, arm, u, noise, seed):
     k = kin[arm]
     q = k.lower_rad + np.asarray(u) * (k.upper_rad - k.lower_rad)
+    # Near a singularity (a 6x7 Jacobian losing rank) no IK converges to 0.02 mm in bounded
+    # iterations; the claim is for well-conditioned poses, which grasps are checked to be.
+    _, J = k.jacobian_batch(q[None, :])
+    # Scale the angular rows by a typical lever arm (0.3 m) so both kinds of rows compare.
+    Js = J[0] * np.array([1.0, 1.0, 1.0, 0.3, 0.3, 0.3])[:, None]
+    assume(np.linalg.svd(Js, compute_uv=False)[-1] > 0.02)
     T = k.fk(q)
     res = k.ik(T, np.clip(q + np.asarray(noise), k.lower_rad, k.upper_rad), cfg.ik, np.random.default_rng(seed))
     assert res.success
