@@ -20,8 +20,9 @@ def ros_master(tmp_path_factory):
     """Start ``rosmaster --core`` on a free port; yields the environment for ROS children.
 
     The test process itself is pointed at the same master (``os.environ``), so that a test may
-    call ``rospy.init_node`` once (see :func:`rospy_node`). ``TUBE_CONFIG_DIR`` points at a copy
-    of ``config/`` with free EGM and CAN ports (:func:`rosutil.make_cell_config`).
+    call ``rospy.init_node`` once (see :func:`rospy_node`). In the returned environment (for
+    children only) ``TUBE_CONFIG_DIR`` points at a copy of ``config/`` with free EGM and CAN ports
+    (:func:`rosutil.make_cell_config`).
     """
     home = tmp_path_factory.mktemp("ros_home")
     port = free_port()
@@ -31,8 +32,11 @@ def ros_master(tmp_path_factory):
                          log=home / "rosmaster.log")
     try:
         wait_for_port(port, 20.0)
-        saved = {k: os.environ.get(k) for k in env}
-        os.environ.update(env)
+        # The test process talks to the same master; its own configuration stays the shipped one
+        # (only ROS children get the private copy), so later tests see what they expect.
+        ros_keys = [k for k in env if k.startswith("ROS_")]
+        saved = {k: os.environ.get(k) for k in ros_keys}
+        os.environ.update({k: env[k] for k in ros_keys})
         yield env
     finally:
         stop_process(proc)
