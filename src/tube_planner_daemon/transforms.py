@@ -10,6 +10,8 @@ from typing import Sequence
 
 import numpy as np
 
+from tube_common.transforms import matrix_to_quaternion_xyzw  # noqa: F401  (re-exported)
+
 __all__ = [
     "rot_x",
     "rot_y",
@@ -106,27 +108,6 @@ def axis_tilt_rad(axis_world: np.ndarray) -> float:
     """Angle between a direction and world +z [rad]."""
     n = float(np.linalg.norm(axis_world))
     return math.acos(max(-1.0, min(1.0, float(axis_world[2]) / n)))
-
-
-def matrix_to_quaternion_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
-    """3x3 rotation to a unit quaternion (x, y, z, w)."""
-    m = R
-    tr = float(m[0, 0] + m[1, 1] + m[2, 2])
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        w, x, y, z = 0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2.0
-        w, x, y, z = (m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2.0
-        w, x, y, z = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s
-    else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2.0
-        w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    q = np.array([x, y, z, w], dtype=float)
-    q /= np.linalg.norm(q)
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 def quaternion_xyzw_to_matrix(q: Sequence[float]) -> np.ndarray:
