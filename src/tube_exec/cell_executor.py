@@ -198,8 +198,8 @@ class CellExecutor:
     def _path(self, arm: Arm, name: str, waypoints: Sequence[Sequence[float]]) -> str:
         if len(waypoints) < 2:
             return ""
-        out = self.mx._run((JointPathStep(name=name, arm=arm, waypoints_rad=tuple(map(tuple, waypoints)),
-                                          linear=True),))
+        out = self.mx.run_steps((JointPathStep(name=name, arm=arm, waypoints_rad=tuple(map(tuple, waypoints)),
+                                               linear=True),))
         return "" if out.success else f"{name}: {out.reason}"
 
     def _gripper(self, arm: Arm, width_m: float) -> str:

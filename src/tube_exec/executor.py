@@ -185,6 +185,10 @@ class MoveExecutor:
         """Run every step of ``plan``; stop at the first failure (the arm comes to rest)."""
         return self._run(plan.steps)
 
+    def run_steps(self, steps: Sequence[JointPathStep | GripperStep]) -> MoveOutcome:
+        """Run loose steps that belong to no planned move (e.g. a recovery path retracing a move)."""
+        return self._run(tuple(steps))
+
     def move_to(self, arm: Arm, q_goal_rad: Sequence[float], *, name: str = "home") -> MoveOutcome:
         """Move ``arm`` from where it is to ``q_goal_rad`` (7,) [rad] along a straight joint path."""
         snap = self.loop.snapshot(arm)
