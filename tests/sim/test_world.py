@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pybullet as pb
 import pytest
@@ -21,7 +23,7 @@ from sim_kin import solve_tcp_down
 
 @pytest.fixture(scope="module")
 def default_scene():
-    return load_scene(config_dir() / "scenes" / "default.yaml")
+    return load_scene(Path(__file__).resolve().parent / "data" / "world_scene.yaml")
 
 
 @pytest.fixture
