@@ -274,7 +274,9 @@ class FaultInjector:
             if hole is None:
                 gt = self._world.ground_truth()
                 rack = next(r for r in gt["racks"] if r["name"] == name)
-                rows = ["".join(line.split()) for line in rack["state"].splitlines() if line.strip()]
+                state = rack["state"]  # a tuple of rows from the world, or problem-format text
+                lines = state.splitlines() if isinstance(state, str) else list(state)
+                rows = ["".join(line.split()) for line in lines if line.strip()]
                 empty = [(r, c) for r, row in enumerate(rows) for c, ch in enumerate(row) if ch == "."]
                 if not empty:
                     self._event(f.kind, t, f"rack {name} has no empty hole; nothing injected")

@@ -36,3 +36,25 @@ def test_bad_parameters_are_named(kind, params, message):
 def test_values_override_defaults():
     p = parse_params("egm_timeout", "{duration_s: 2.5, arm: left}")
     assert p["duration_s"] == 2.5 and p["arm"] == "left" and p["delay_s"] == 0.5
+
+
+def test_misdetect_picks_an_empty_hole_of_the_real_world_and_serves_one_scan():
+    """The default misdetect (no hole given) on the pybullet world: a phantom cap, for one scan."""
+    from tube_common.config import config_dir
+    from yumi_sim.cell_components import phantom_cap_points
+    from yumi_sim.fault_injection import FaultInjector
+    from yumi_sim.scene import load_scene
+    from yumi_sim.world import SimWorld
+
+    world = SimWorld(load_scene(config_dir() / "scenes" / "small.yaml"))
+    try:
+        inj = FaultInjector(world, {}, None,
+                            cloud_phantom=lambda rack, r, c, t: phantom_cap_points(world, rack, r, c, t))
+        inj.schedule("misdetect", -1, "{type: 2}")
+        inj.tick(world.sim_time_s)
+        assert inj.pending == 0 and inj.events[0].kind == "misdetect"
+        pts = inj.take_phantom_points()
+        assert pts is not None and pts.shape[1] == 3 and len(pts) > 50
+        assert inj.take_phantom_points() is None  # one scan only
+    finally:
+        world.close()
