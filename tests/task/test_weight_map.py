@@ -160,3 +160,67 @@ def test_records_for_other_racks_are_ignored():
     wm = WeightMap()
     wm.record_pick_failure(other, HoleRef("other", 0, 0))
     assert plan_task(s, weight_map=wm).solved
+
+
+def test_pair_records_sharing_a_hole_all_apply():
+    # two pair records into the same destination (and two from the same source): each is kept
+    # out; the search's hole masks once summed the bits, so a shared hole carried into another
+    s = state("1.1../...../...../.....", "...../...../...../11111")
+    wm = WeightMap()
+    for src in ((0, 0), (0, 2)):
+        for dst in ((3, 0), (3, 1), (3, 2)):
+            wm.record_pair_failure(s, HoleRef("main", *src), HoleRef("main", *dst))
+    compiled = wm.compiled(s)
+    lay = s.layout
+    for src in ((0, 0), (0, 2)):
+        for dst in ((3, 0), (3, 1), (3, 2)):
+            i, j = lay.index(HoleRef("main", *src)), lay.index(HoleRef("main", *dst))
+            assert compiled.pick_mask >> i & 1 and compiled.place_mask >> j & 1
+    plan = plan_task(s, weight_map=wm)
+    assert plan.solved
+    cur = s
+    for m in plan.moves:
+        assert wm.allows(cur, m) and is_legal(cur, m)
+        cur = cur.apply(m)
+    assert cur.is_solved()
+
+
+def _random_state(rng, rows: int, cols: int, n: int) -> TaskState:
+    cells = ["."] * (rows * cols)
+    for k, i in enumerate(rng.sample(range(rows * cols), n)):
+        cells[i] = "12"[k % 2]
+    grid = "/".join("".join(cells[r * cols : (r + 1) * cols]) for r in range(rows))
+    goal = "/".join(("1" * (cols // 2) + "2" * (cols - cols // 2)) for _ in range(rows))
+    return state(grid, goal)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.integers(4, 12), st.integers(1, 25))
+def test_no_returned_move_is_ever_forbidden_by_the_weight_map(seed, n_tubes, n_records):
+    """Random records of every kind (from legal moves of states along random walks): every
+    move of every plan is allowed by the map and legal, and the plan reaches the goal."""
+    import random
+
+    rng = random.Random(seed)
+    start = _random_state(rng, 4, 6, n_tubes)
+    wm = WeightMap()
+    walk = start
+    for _ in range(n_records):
+        moves = walk.legal_moves()
+        if not moves:
+            break
+        m = rng.choice(moves)
+        wm.record_move_failure(walk, m, rng.choice(["pick", "place", "pair"]))
+        legal = [x for x in walk.legal_moves() if wm.allows(walk, x)]
+        if legal and rng.random() < 0.3:  # mostly several records in one state
+            walk = walk.apply(rng.choice(legal))
+    for origin in (start, walk):
+        res = plan_task(origin, weight_map=wm, timeout_s=20)
+        assert res.status in (TaskStatus.SOLVED, TaskStatus.INFEASIBLE, TaskStatus.TIMEOUT)
+        if res.solved:
+            cur = origin
+            for m in res.moves:
+                assert wm.allows(cur, m), f"recorded move {m} proposed in {cur}"
+                assert is_legal(cur, m)
+                cur = cur.apply(m)
+            assert cur.is_solved()

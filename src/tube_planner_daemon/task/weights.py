@@ -236,6 +236,14 @@ def _entries(d: Mapping[str, Any], key: str) -> Iterable[Any]:
     return value
 
 
+def _mask_of(indices: Iterable[int]) -> int:
+    """Bitboard with the bits of ``indices`` set (each once, however often it occurs)."""
+    mask = 0
+    for i in indices:
+        mask |= 1 << i
+    return mask
+
+
 class _Compiled:
     """A weight map's records on one layout's padded indices (records of other racks drop out)."""
 
@@ -267,8 +275,9 @@ class _Compiled:
         self.empty = not (self.pick or self.place or self.pair)
         # holes whose 3x3 pattern a record reads: a pick at s or place at d needs a check only
         # when s or d is one of these
-        self.pick_mask = sum(1 << i for i in self.pick) | sum(1 << i for i, _ in self.pair)
-        self.place_mask = sum(1 << i for i in self.place) | sum(1 << j for _, j in self.pair)
+        # (OR, not sum: several pair records share a source or a destination hole)
+        self.pick_mask = _mask_of(self.pick) | _mask_of(i for i, _ in self.pair)
+        self.place_mask = _mask_of(self.place) | _mask_of(j for _, j in self.pair)
 
     def pick_blocked(self, cells: bytes, s: int) -> bool:
         """True if a pick record forbids picking from ``s`` in ``cells``."""
