@@ -3,9 +3,11 @@
 :class:`MoveExecutor` runs the steps of a :class:`~tube_common.plan.MovePlan` in order:
 
 * :class:`~tube_common.plan.JointPathStep`: check the start state (within 0.01 rad of the
-  plan's first point), time-parameterise with TOPP-RA (slower for the linear pick-up /
-  place-down segments), hand the trajectory to the real-time loop, wait for it to finish
-  and for the feedback to settle, reading the gripper status while an object is held;
+  plan's first point), time-parameterise (slower for the linear pick-up / place-down
+  segments): a straight segment (two distinct waypoints) directly as ruckig's jerk-limited
+  optimum along it (``time_straight_line``, ~0.5 ms), a longer path with TOPP-RA; hand the
+  trajectory to the real-time loop, wait for it to finish and for the feedback to settle,
+  reading the gripper status while an object is held;
 * :class:`~tube_common.plan.GripperStep`: call the arm's gripper (``open`` / ``grip``) and
   check that it holds (or does not hold) an object as the plan expects.
 
@@ -29,7 +31,7 @@ from tube_exec.faults import Fault, FaultName
 from tube_exec.limits import ArmLimits
 from tube_exec.rt_loop import LoopEvent, RtLoop
 from tube_exec.streamer import StreamMode
-from tube_exec.trajectory import time_parameterize
+from tube_exec.trajectory import time_parameterize, time_straight_line
 
 __all__ = [
     "GripperCommandResult",
@@ -101,6 +103,8 @@ class StepRecord:
         optimal_s: TOPP-RA's time-optimal duration of a joint path [s] (nan for gripper steps).
         timing_s: time spent computing the TOPP-RA parameterisation [s] (nan for gripper steps).
         streamed_s: duration of the streamed, jerk-limited reference [s] (nan for gripper steps).
+        motion_s: wall time from the hand-over to the loop to settled [s] (nan for gripper
+            steps): ``duration_s`` without the time-parameterisation before it.
     """
 
     name: str
@@ -110,6 +114,7 @@ class StepRecord:
     optimal_s: float = float("nan")
     timing_s: float = float("nan")
     streamed_s: float = float("nan")
+    motion_s: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -225,8 +230,10 @@ class MoveExecutor:
             t0 = self.clock()
             try:
                 if isinstance(step, JointPathStep):
-                    optimal, timing, streamed = self._joint_step(step)
-                    records.append(StepRecord(step.name, "joint_path", True, self.clock() - t0, optimal, timing, streamed))
+                    optimal, timing, streamed, t_handover = self._joint_step(step)
+                    now = self.clock()
+                    records.append(StepRecord(step.name, "joint_path", True, now - t0, optimal, timing, streamed,
+                                              now - t_handover))
                 else:
                     self._gripper_step(step)
                     records.append(StepRecord(step.name, "gripper", True, self.clock() - t0))
@@ -275,7 +282,7 @@ class MoveExecutor:
         faults = self.loop.snapshot(arm).faults
         return faults[0] if faults else None
 
-    def _joint_step(self, step: JointPathStep) -> tuple[float, float, float]:
+    def _joint_step(self, step: JointPathStep) -> tuple[float, float, float, float]:
         arm = step.arm
         snap = self._check_arm_ready(arm)
         wp = np.array(step.waypoints_rad, dtype=float)
@@ -291,10 +298,14 @@ class MoveExecutor:
         wp[0] = snap.reference_q_rad  # start exactly where the reference holds (no jump)
         timing = self.config.timing
         vscale = timing.velocity_scale * (timing.linear_velocity_scale if step.linear else 1.0)
-        result = time_parameterize(wp, self.limits[arm], velocity_scale=vscale, acceleration_scale=timing.acceleration_scale)
+        distinct = wp[np.concatenate([[True], np.any(np.abs(np.diff(wp, axis=0)) > 1e-9, axis=1)])]
+        timer = time_straight_line if distinct.shape[0] == 2 else time_parameterize
+        result = timer(distinct if distinct.shape[0] == 2 else wp, self.limits[arm], velocity_scale=vscale,
+                       acceleration_scale=timing.acceleration_scale)
         if not result.ok:
             raise _Failure(f"step {step.name}: cannot time the path: {result.reason}")
         traj = result.trajectory
+        t_handover = self.clock()
         token = self.loop.start_trajectory(arm, traj)
         planned_s = (traj.n_samples - 1) * traj.dt_s
         deadline = self.clock() + planned_s * self.config.execution.step_timeout_factor + 1.0
@@ -316,7 +327,7 @@ class MoveExecutor:
                 raise _Failure(f"step {step.name}: not done {now - deadline + planned_s:.2f} s after a {planned_s:.2f} s plan")
             self.sleep(self._poll_s)
         self._settle(step, arm, wp[-1])
-        return result.trajectory.duration_s, result.compute_time_s, planned_s
+        return result.trajectory.duration_s, result.compute_time_s, planned_s, t_handover
 
     def _settle(self, step: JointPathStep, arm: Arm, goal: np.ndarray) -> None:
         ex = self.config.execution

@@ -16,7 +16,7 @@ import numpy as np
 
 from tube_exec.limits import ArmLimits
 
-__all__ = ["TimingStatus", "TimedTrajectory", "TimingResult", "time_parameterize"]
+__all__ = ["TimingStatus", "TimedTrajectory", "TimingResult", "time_parameterize", "time_straight_line", "line_optimum_s"]
 
 # toppra logs at INFO/DEBUG on import and per call; keep library code quiet.
 logging.getLogger("toppra").setLevel(logging.WARNING)
@@ -42,7 +42,9 @@ class TimedTrajectory:
 
     Attributes:
         dt_s: sample period [s].
-        duration_s: TOPP-RA's time-optimal duration [s] (jerk-unlimited).
+        duration_s: the jerk-unlimited time-optimal duration [s]: TOPP-RA's, or for
+            :func:`time_straight_line` the closed form along the segment (which TOPP-RA
+            reproduces to 1e-4; tests/exec/test_trajectory_streamer.py).
         q_rad: (M, 7) positions [rad]; row k is at t = k * dt_s. Without smoothing the last
             row is at duration_s; with it, (M - 1) * dt_s exceeds duration_s by the window.
         dq_rad_s: (M, 7) velocities [rad/s].
@@ -180,6 +182,85 @@ def time_parameterize(
         else:
             q, dq, ddq = _box_smooth(q, dq, ddq, _box_length(ddq, limits, dt_s))
     result = TimedTrajectory(dt_s, duration, _ro(q), _ro(dq), _ro(ddq))
+    return TimingResult(TimingStatus.OK, "", result, time.perf_counter() - t0)
+
+
+def line_optimum_s(q0_rad, q1_rad, velocity_rad_s, acceleration_rad_s2) -> float:
+    """Time-optimal rest-to-rest duration along the straight joint-space segment q0 -> q1
+    under per-joint velocity and acceleration bounds, jerk unlimited [s].
+
+    Along the line every joint moves in proportion to its share of the segment, so the bounds
+    become one path speed bound ``v_s = min_j v_j / |u_j|`` and one path acceleration bound
+    ``a_s = min_j a_j / |u_j|`` (u: unit direction); the optimum is bang-bang: a triangular
+    speed profile, ``2 sqrt(L / a_s)``, or a trapezoid, ``L / v_s + v_s / a_s``. This is the
+    problem TOPP-RA solves on a two-waypoint path (there by discretisation).
+
+    Args:
+        q0_rad, q1_rad: (7,) start and end [rad].
+        velocity_rad_s: (7,) velocity bounds [rad/s].
+        acceleration_rad_s2: (7,) acceleration bounds [rad/s^2].
+    """
+    d = np.asarray(q1_rad, dtype=float) - np.asarray(q0_rad, dtype=float)
+    length = float(np.linalg.norm(d))
+    if length <= 0.0:
+        return 0.0
+    u = np.abs(d) / length
+    moving = u > 0
+    v_s = float(np.min(np.asarray(velocity_rad_s, dtype=float)[moving] / u[moving]))
+    a_s = float(np.min(np.asarray(acceleration_rad_s2, dtype=float)[moving] / u[moving]))
+    if length < v_s * v_s / a_s:
+        return 2.0 * float(np.sqrt(length / a_s))
+    return length / v_s + v_s / a_s
+
+
+def time_straight_line(
+    waypoints_rad,
+    limits: ArmLimits,
+    *,
+    dt_s: float = 0.004,
+    velocity_scale: float = 1.0,
+    acceleration_scale: float = 1.0,
+) -> TimingResult:
+    """Time a straight joint-space segment without TOPP-RA: the fast path for two waypoints.
+
+    The samples are exactly what :func:`time_parameterize` streams for a two-waypoint path
+    (ruckig's time-optimal jerk-limited motion along the segment, phase-synchronised);
+    ``duration_s`` is the closed-form jerk-unlimited optimum (:func:`line_optimum_s`, equal to
+    TOPP-RA's to 1e-4). About 0.5 ms instead of TOPP-RA's 5-20 ms before the motion starts.
+
+    Args:
+        waypoints_rad: (2, 7) start and end, chain order [rad] (repeated waypoints allowed).
+        limits: the arm's limits.
+        dt_s: sample period [s].
+        velocity_scale: fraction of the velocity limits, in (0, 1].
+        acceleration_scale: fraction of the acceleration limits, in (0, 1].
+
+    Returns:
+        A :class:`TimingResult`; INVALID_PATH for a bad shape, non-finite values or a point
+        outside the position limits; INFEASIBLE if ruckig cannot synchronise the joints.
+    """
+    t0 = time.perf_counter()
+    if not (0 < velocity_scale <= 1 and 0 < acceleration_scale <= 1 and dt_s > 0):
+        raise ValueError("velocity_scale and acceleration_scale must be in (0, 1], dt_s > 0")
+    wp = np.asarray(waypoints_rad, dtype=float)
+    if wp.shape != (2, 7):
+        return _fail(TimingStatus.INVALID_PATH, f"expected (2, 7) waypoints, got shape {wp.shape}", t0)
+    if not np.all(np.isfinite(wp)):
+        return _fail(TimingStatus.INVALID_PATH, "a waypoint is not finite", t0)
+    for i, q in enumerate(wp):
+        if not limits.contains(q, 1e-9):
+            j = int(np.argmax(np.maximum(limits.lower_rad - q, q - limits.upper_rad)))
+            return _fail(TimingStatus.INVALID_PATH, f"waypoint {i} joint {j} = {q[j]:.4f} rad is outside its limits", t0)
+    if float(np.linalg.norm(wp[1] - wp[0])) <= 1e-9:
+        z = np.zeros((1, 7))
+        return TimingResult(TimingStatus.OK, "", TimedTrajectory(dt_s, 0.0, _ro(wp[:1]), _ro(z), _ro(z)), time.perf_counter() - t0)
+    v = np.asarray(limits.velocity_rad_s) * velocity_scale
+    a = np.asarray(limits.acceleration_rad_s2) * acceleration_scale
+    line = _straight_line(wp[0], wp[1], limits, v, a, dt_s)
+    if line is None:
+        return _fail(TimingStatus.INFEASIBLE, "ruckig cannot synchronise the joints along the segment", t0)
+    q, dq, ddq = line
+    result = TimedTrajectory(dt_s, line_optimum_s(wp[0], wp[1], v, a), _ro(q), _ro(dq), _ro(ddq))
     return TimingResult(TimingStatus.OK, "", result, time.perf_counter() - t0)
 
 

@@ -9,7 +9,9 @@ step) it
    limits or a step faster than the allowed speed puts the controller in its error state
    ("External Motion Interface input out of bounds": motors off, MCI_ERROR, RAPID_STOPPED);
 2. applies the latest reference to the arm's joints, or holds the last one (and counts the
-   cycle as one without a fresh reference);
+   cycle as one without a fresh reference: ``stale_cycles`` when the sensor had at least half a
+   cycle since the previous ``EgmRobot`` left, else ``late_cycles``: the emulator's own tick
+   came too soon after a late one, which a real controller's fixed 4 ms cycle never does);
 3. runs motor supervision: measured torque above a fraction of the URDF effort, or a blocked
    joint, gives a collision stop (hold, back off against the motion, MCI_ERROR, RAPID_STOPPED,
    ``collsionTriggered``, a few last messages, then silence), motors stay on;
@@ -92,9 +94,15 @@ class EgmControllerEmulator:
         limits: joint limits for the bounds check (default: from URDF + robot.yaml).
         effort_nm: (7,) URDF effort limits for supervision (default: from the URDF).
         epoch_s: wall time that sim time 0 maps to in ``feedBack.time`` [s] (default: now).
+        clock: monotonic clock [s] that times the sensor's reply window (default
+            ``time.monotonic``; a lock-step rig passes its simulated time).
 
     Attributes:
-        stale_cycles: session cycles without a fresh reference, once the sensor has answered.
+        stale_cycles: session cycles without a fresh reference, once the sensor has answered,
+            although the previous EgmRobot left at least half a cycle before.
+        late_cycles: session cycles without a fresh reference that came less than half a
+            cycle after the previous EgmRobot left (a late tick of the emulator: the sensor had
+            no time to answer); counted apart, never hidden.
         cycles: EgmRobot messages produced in this session.
         bad_datagrams: datagrams that did not decode as EgmSensor.
         foreign_datagrams: datagrams from another address (ignored).
@@ -112,10 +120,14 @@ class EgmControllerEmulator:
         limits: ArmLimits | None = None,
         effort_nm: np.ndarray | None = None,
         epoch_s: float | None = None,
+        clock=time.monotonic,
     ) -> None:
         cfg = config or load_egm_config()
         self._cfg: ControllerConfig = cfg.controller
         self._dt_s = cfg.sample_time_s
+        self._clock = clock
+        self._reply_window_s = 0.5 * cfg.sample_time_s
+        self._last_sent_s = float("-inf")
         self.world = world
         self.arm = arm
         self.limits = limits or load_arm_limits(arm)
@@ -154,6 +166,7 @@ class EgmControllerEmulator:
         self.seqno = 0
         self.cycles = 0
         self.stale_cycles = 0
+        self.late_cycles = 0
         self.motor = MotorState.ON
         self.mci = MciState.RUNNING
         self.rapid = RapidState.RUNNING
@@ -292,6 +305,7 @@ class EgmControllerEmulator:
             return
         q = np.asarray(self.world.arm_q_rad(self.arm), dtype=float)
         dq = np.asarray(self.world.arm_dq_rad_s(self.arm), dtype=float)
+        window_s = self._clock() - self._last_sent_s  # the sensor's time to answer the previous EgmRobot
         fresh = self._read_references()
         if self.session_active:
             if fresh:
@@ -299,7 +313,10 @@ class EgmControllerEmulator:
                 ff = self._sensor.dq_rad_s.copy() if self._sensor.has_speed and np.all(np.isfinite(self._sensor.dq_rad_s)) else None
                 self.world.set_arm_target_rad(self.arm, self._ref.copy(), ff)
             elif self._got_any:  # the sensor is streaming, but nothing fresh this cycle
-                self.stale_cycles += 1
+                if window_s >= self._reply_window_s:
+                    self.stale_cycles += 1
+                else:  # our own tick came too soon: no time to answer
+                    self.late_cycles += 1
             cause = self._supervise(q, dq)
             if cause:
                 self._ref_before_stop = self._ref.copy()
@@ -336,6 +353,7 @@ class EgmControllerEmulator:
         else:
             self.seqno += 1
         self.cycles += 1
+        self._last_sent_s = self._clock()  # a dropped or delayed message leaves a full window
         if self._drop_out > 0:
             self._drop_out -= 1
             self.dropped_datagrams += 1

@@ -58,7 +58,8 @@ class Rig:
         try:
             for arm in arms:
                 self.controllers[arm] = EgmControllerEmulator(
-                    world, arm, port=0, sensor_addr=self.channels[arm].address, config=egm, limits=LIMITS[arm])
+                    world, arm, port=0, sensor_addr=self.channels[arm].address, config=egm, limits=LIMITS[arm],
+                    clock=lambda: world.sim_time_s)  # lock-step: every cycle gives the sensor its full window
         except Exception:
             self.close()
             raise

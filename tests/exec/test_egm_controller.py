@@ -60,7 +60,8 @@ def setup(kin_world):
     s = Sensor()
     cfg = load_egm_config()
     cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, comm_timeout_s=0.2))
-    c = EgmControllerEmulator(kin_world, ARM, port=0, sensor_addr=s.addr, config=cfg, limits=LIMITS[ARM])
+    c = EgmControllerEmulator(kin_world, ARM, port=0, sensor_addr=s.addr, config=cfg, limits=LIMITS[ARM],
+                              clock=lambda: kin_world.sim_time_s)  # lock-step: every tick a full cycle
     try:
         yield kin_world, c, s
     finally:
@@ -100,6 +101,39 @@ def test_reference_is_applied_and_held_and_stale_cycles_counted(setup):
     np.testing.assert_allclose(f.feedback_q_rad, target, atol=1e-9)
     np.testing.assert_allclose(f.planned_q_rad, target, atol=1e-9)
     assert c.stale_cycles == 4 + 0 and c.session_active
+    assert c.late_cycles == 0
+
+
+def test_a_tick_too_soon_after_a_late_one_is_a_late_cycle_not_a_stale_reference(kin_world):
+    """The emulator's own late tick (less than half a cycle after its previous EgmRobot left)
+    gave the sensor no time to answer: counted in late_cycles; a full cycle without an
+    answer is a stale reference."""
+    s = Sensor()
+    now = [0.0]
+    c = EgmControllerEmulator(kin_world, ARM, port=0, sensor_addr=s.addr, config=load_egm_config(),
+                              limits=LIMITS[ARM], clock=lambda: now[0])
+    try:
+        step(kin_world, c)
+        s.read()
+        s.send(HOME[ARM])  # the sensor streams
+        now[0] += 0.004
+        step(kin_world, c)
+        s.read()
+        now[0] += 0.0005  # a late tick right after the previous one: no time to answer
+        step(kin_world, c)
+        s.read()
+        assert (c.stale_cycles, c.late_cycles) == (0, 1)
+        now[0] += 0.004  # a full cycle and still no answer: stale
+        step(kin_world, c)
+        assert (c.stale_cycles, c.late_cycles) == (1, 1)
+        s.read()
+        s.send(HOME[ARM])
+        now[0] += 0.0005  # answered in time even on a short cycle: fresh, neither
+        step(kin_world, c)
+        assert (c.stale_cycles, c.late_cycles) == (1, 1)
+    finally:
+        c.close()
+        s.close()
 
 
 @pytest.mark.parametrize(

@@ -11,7 +11,7 @@ from tube_common.errors import StateError
 from tube_common.plan import Arm
 from tube_exec.limits import load_arm_limits
 from tube_exec.streamer import ArmStreamer, StreamMode
-from tube_exec.trajectory import TimingStatus, time_parameterize
+from tube_exec.trajectory import TimingStatus, line_optimum_s, time_parameterize, time_straight_line
 
 LIMITS = load_arm_limits(Arm.RIGHT)
 MID = (LIMITS.lower_rad + LIMITS.upper_rad) / 2
@@ -135,3 +135,48 @@ def test_straight_segment_is_jerk_limited_and_stays_on_the_line(seed):
     assert np.all(np.abs(ddq) <= LIMITS.acceleration_rad_s2 * 1.01)
     assert np.all(np.abs(jerk) <= LIMITS.jerk_rad_s3 * 1.05)
     assert (t.n_samples - 1) * 0.004 >= t.duration_s - 0.004  # never faster than TOPP-RA's optimum
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), vscale=st.sampled_from([1.0, 0.5, 0.3]), reach=st.floats(0.02, 1.0))
+def test_straight_line_fast_path_streams_what_toppra_path_streams_and_its_optimum_is_toppras(seed, vscale, reach):
+    """The executor's fast path for straight segments skips TOPP-RA: the same samples, and the
+    closed-form optimum equals TOPP-RA's (the benchmark's reference is not redefined)."""
+    wp = _path(seed, 2, reach=reach)
+    fast = time_straight_line(wp, LIMITS, velocity_scale=vscale, acceleration_scale=0.98)
+    full = time_parameterize(wp, LIMITS, velocity_scale=vscale, acceleration_scale=0.98)
+    assert fast.ok and full.ok
+    np.testing.assert_array_equal(fast.trajectory.q_rad, full.trajectory.q_rad)
+    np.testing.assert_array_equal(fast.trajectory.dq_rad_s, full.trajectory.dq_rad_s)
+    assert fast.trajectory.duration_s == pytest.approx(full.trajectory.duration_s, rel=1e-3)
+
+
+def test_line_optimum_is_bang_bang():
+    v, a = np.full(7, 2.0), np.full(7, 4.0)
+    q0 = np.zeros(7)
+    q1 = np.zeros(7)
+    q1[0] = 0.25  # short: triangle, 2 sqrt(L / a)
+    assert line_optimum_s(q0, q1, v, a) == pytest.approx(0.5)
+    q1[0] = 3.0  # long: trapezoid, L / v + v / a
+    assert line_optimum_s(q0, q1, v, a) == pytest.approx(1.5 + 0.5)
+    q1[1] = 3.0  # two joints: the path bounds scale by sqrt(2)
+    assert line_optimum_s(q0, q1, v, a) == pytest.approx(2.0)
+    assert line_optimum_s(q0, q0, v, a) == 0.0
+
+
+@pytest.mark.parametrize(
+    "waypoints, status, words",
+    [
+        (np.zeros((3, 7)), TimingStatus.INVALID_PATH, "(2, 7)"),
+        (np.full((2, 7), np.nan), TimingStatus.INVALID_PATH, "not finite"),
+        (np.array([[0.0] * 7, [9.0] + [0.0] * 6]), TimingStatus.INVALID_PATH, "outside its limits"),
+    ],
+)
+def test_straight_line_bad_input_is_a_value(waypoints, status, words):
+    r = time_straight_line(waypoints, LIMITS)
+    assert r.status is status and words in r.reason and r.trajectory is None
+
+
+def test_straight_line_of_zero_length_is_one_sample_at_rest():
+    r = time_straight_line(np.array([MID, MID]), LIMITS)
+    assert r.ok and r.trajectory.n_samples == 1 and r.trajectory.duration_s == 0.0
