@@ -8,9 +8,16 @@ Prints one table row per case:
 * reply latency p50 / p99 / max: from the kernel's receive timestamp of each EgmRobot to the
   EgmSensor sent (wake-up, GIL waits and the tick itself) [ms];
 * stale: controller cycles without a fresh reference (count and share of all cycles);
-* TOPP-RA: compute time per joint path, p50 / max [ms]; ruckig: one stop update p50 / p99 [us];
-* executed / optimum: wall time of each move (hand-over, streaming, settling) over TOPP-RA's
-  time-optimal duration, mean / max; streamed / optimum: the jerk-limited reference alone;
+* stale: controller cycles without a fresh reference although the previous EgmRobot left at
+  least half a cycle before (count and share of all cycles); late: cycles the controller
+  ticked too soon after a late tick of its own (the executive had no time to answer);
+* timing: time-parameterisation before each move starts, p50 / max [ms] (straight moves:
+  ruckig along the segment); TOPP-RA: the same paths through TOPP-RA, run by the bench after
+  each move for the reference optimum, p50 / max [ms]; ruckig: one stop update p50 / p99 [us];
+* executed / optimum: wall time of each move (time-parameterisation, hand-over, streaming,
+  settling within 0.005 rad) over TOPP-RA's time-optimal (jerk-unlimited) duration of the
+  same path, mean / max; streamed / optimum: the jerk-limited reference alone (for a straight
+  move ruckig's own time-optimal jerk-limited motion: the floor under the jerk limits);
 * faults seen (each is recovered from and counted).
 
 Cases: the chosen structure (the loop in its own process, ``tube_exec.loop_process``; the
@@ -43,6 +50,7 @@ sys.path[:0] = [str(ROOT / "src"), str(ROOT / "tests" / "exec")]
 from tube_common.plan import Arm  # noqa: E402
 
 DT = 0.004
+SPIN_S = 0.0005  # [s] the controller's busy wait before each tick (as the loop process's spin_s)
 LONG_S = 0.8  # [s] moves at least this long (TOPP-RA optimum) are reported apart
 
 
@@ -82,6 +90,7 @@ def controller_main(conn, ports: dict, seconds: float, world_kind: str) -> None:
     restarts = {arm: 0 for arm in Arm}
     causes: list[str] = []
     stale = {arm: 0 for arm in Arm}
+    late_cycles = {arm: 0 for arm in Arm}
     cycles = 0
     late = 0
     t0 = time.monotonic()  # the schedule: tick k at t0 + k * DT
@@ -94,7 +103,11 @@ def controller_main(conn, ports: dict, seconds: float, world_kind: str) -> None:
             if now - t0 > seconds or (k % 25 == 0 and conn.poll()):
                 break  # the time is up, or the executive is done (the driver says stop)
             if deadline > now:
-                time.sleep(deadline - now)
+                # sleep, then wait the last SPIN_S without sleeping: a halted vCPU wakes late
+                if deadline - now > SPIN_S:
+                    time.sleep(deadline - now - SPIN_S)
+                while time.monotonic() < deadline:
+                    pass
             elif now - deadline > 0.001:
                 late += 1  # a fixed-period controller: the next tick a full period after this one
                 t0 += now - deadline
@@ -104,6 +117,7 @@ def controller_main(conn, ports: dict, seconds: float, world_kind: str) -> None:
                 c.tick(t)
                 if not c.sending:  # after a stop: the operator restarts the session
                     stale[arm] += c.stale_cycles
+                    late_cycles[arm] += c.late_cycles
                     restarts[arm] += 1
                     causes.append(f"{arm.value}: {c.end_reason} {getattr(c, 'collision_cause', '')}".strip())
                     c.restart_session()
@@ -111,10 +125,12 @@ def controller_main(conn, ports: dict, seconds: float, world_kind: str) -> None:
     finally:
         for arm, c in ctrls.items():
             stale[arm] += c.stale_cycles
+            late_cycles[arm] += c.late_cycles
             c.close()
         if hasattr(world, "close"):
             world.close()
-    conn.send({"cycles": cycles, "stale": stale, "restarts": restarts, "late_ticks": late, "causes": causes})
+    conn.send({"cycles": cycles, "stale": stale, "late_cycles": late_cycles, "restarts": restarts, "late_ticks": late,
+               "causes": causes})
 
 
 # ------------------------------------------------------------------------------- load
@@ -199,6 +215,7 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
     from tube_exec.executor import MoveExecutor
     from tube_exec.limits import load_arm_limits
     from tube_exec.rt_loop import RtLoop
+    from tube_exec.trajectory import time_parameterize
     from yumi_sim.robot_config import load_robot_config
 
     cfg = load_executive_config()
@@ -237,14 +254,21 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
             goal[0] += sign * rng.uniform(0.0, reach[0])  # outwards: the arms stay apart
             goal[[3, 4, 5, 6]] += rng.uniform(-reach[1], reach[1], 4)
             goal = np.clip(goal, limits[arm].lower_rad + 0.05, limits[arm].upper_rad - 0.05)
+            start = np.array(snap.reference_q_rad)  # where the executor starts the path (at rest)
             out = ex.move_to(arm, goal, name="bench")
             r = results[arm]
             if out.success:
                 rec = out.steps[0]
-                r["ratios"].append(rec.duration_s / rec.optimal_s)
-                r.setdefault("streamed", []).append(rec.streamed_s / rec.optimal_s)
-                r.setdefault("optimal", []).append(rec.optimal_s)
-                r["toppra"].append(rec.timing_s)
+                # the reference: TOPP-RA on the same path, after the move (off the measured time)
+                opt = time_parameterize(np.array([start, goal]), limits[arm], velocity_scale=cfg.timing.velocity_scale,
+                                        acceleration_scale=cfg.timing.acceleration_scale, jerk_limited=False)
+                optimal = opt.trajectory.duration_s
+                r["ratios"].append(rec.duration_s / optimal)
+                r.setdefault("streamed", []).append(rec.streamed_s / optimal)
+                r.setdefault("optimal", []).append(optimal)
+                r.setdefault("optimum_gap", []).append(abs(rec.optimal_s / optimal - 1.0))
+                r.setdefault("timing", []).append(rec.timing_s)
+                r["toppra"].append(opt.compute_time_s)
                 r["moves"] += 1
             else:
                 r["faults"].append(out.fault.name.value if out.fault else "failed")
@@ -371,7 +395,9 @@ def row(case: dict) -> str:
     long_ = ratios[optimal >= LONG_S] if optimal.size == ratios.size else np.zeros(0)
     moves = sum(r["moves"] for r in ex["results"].values())
     faults = [f for r in ex["results"].values() for f in r["faults"]]
+    timing = np.concatenate([np.array(r.get("timing", [])) for r in ex["results"].values()]) * 1e3
     stale = sum(ctrl["stale"].values())
+    late_cycles = sum(ctrl.get("late_cycles", {}).values())
     total = 2 * ctrl["cycles"]
     rk = ex["ruckig_s"] * 1e6
 
@@ -379,7 +405,9 @@ def row(case: dict) -> str:
         return float(np.percentile(a, q)) if a.size else float("nan")
 
     return (f"| {case['name']} | {pct(reply, 50):.3f} / {pct(reply, 99):.3f} / {reply.max() if reply.size else float('nan'):.2f} "
-            f"| {stale} ({100.0 * stale / max(total, 1):.3f} %) | {pct(toppra, 50):.1f} / {toppra.max() if toppra.size else float('nan'):.1f} "
+            f"| {stale} ({100.0 * stale / max(total, 1):.3f} %) | {late_cycles} "
+            f"| {pct(timing, 50):.1f} / {timing.max() if timing.size else float('nan'):.1f} "
+            f"| {pct(toppra, 50):.1f} / {toppra.max() if toppra.size else float('nan'):.1f} "
             f"| {pct(rk, 50):.0f} / {pct(rk, 99):.0f} | {ratios.mean() if ratios.size else float('nan'):.3f} / "
             f"{ratios.max() if ratios.size else float('nan'):.3f} | {long_.mean() if long_.size else float('nan'):.3f} ({long_.size}) "
             f"| {streamed.mean() if streamed.size else float('nan'):.3f} | {moves} | {len(faults)}{(' ' + ','.join(sorted(set(faults)))) if faults else ''} "
@@ -418,13 +446,17 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.1f} at start, "
           f"world {args.world}, {args.seconds:.0f} s per case, both arms streaming, rospy-like load threads")
-    print("| case | reply latency p50 / p99 / max [ms] | stale cycles | TOPP-RA p50 / max [ms] | ruckig stop p50 / p99 [us] "
+    print("| case | reply latency p50 / p99 / max [ms] | stale cycles | late cycles | timing p50 / max [ms] "
+          "| TOPP-RA p50 / max [ms] | ruckig stop p50 / p99 [us] "
           "| executed / optimum mean / max | same, moves with optimum >= 0.8 s (n) | streamed / optimum mean | moves | faults "
           "| late controller ticks |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, kw in cases:
         case = run_case(name, args.seconds, args.world, reach=(0.7, 0.5) if args.large else (0.5, 0.4), **kw)
         print(row(case), flush=True)
+        gaps = np.concatenate([np.array(r.get("optimum_gap", [])) for r in case["ex"]["results"].values()])
+        if gaps.size:
+            print(f"#   executor's closed-form optimum vs TOPP-RA's: max relative difference {gaps.max():.1e}", flush=True)
         if args.verbose:
             for arm, r in case["ex"]["results"].items():
                 for c in r.get("causes", []):

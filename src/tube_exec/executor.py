@@ -397,13 +397,28 @@ class MoveExecutor:
             raise _Failure(f"step {step.name}: the gripper still holds an object")
         self.holding[arm] = step.expect_object
 
-    def _come_to_rest(self, arm: Arm, timeout_s: float = 3.0) -> None:
-        """Wait until the arm's reference is at rest (the loop stops it on every fault)."""
+    def _come_to_rest(self, arm: Arm, timeout_s: float = 3.0, still_rad: float = 1e-6, settle_s: float = 0.5) -> None:
+        """Wait until the arm's reference is at rest (the loop stops it on every fault), then
+        until its feedback stops too: two consecutive EGM cycles less than ``still_rad`` [rad]
+        apart (the arm follows its reference a cycle or more later), for at most ``settle_s`` [s]."""
         end = self.clock() + timeout_s
         while self.clock() < end:
             if self.loop.snapshot(arm).mode is StreamMode.HOLD:
-                return
+                break
             ev = self._next_event(arm)
             if ev is None:
                 self.sleep(self._poll_s)
-        self.loop.stop(arm)
+        else:
+            self.loop.stop(arm)
+            return
+        prev = self.loop.snapshot(arm)
+        end = self.clock() + settle_s
+        while self.clock() < end:
+            snap = self.loop.snapshot(arm)
+            if snap.cycle != prev.cycle:
+                if snap.cycle == prev.cycle + 1 and max(abs(a - b) for a, b in zip(snap.feedback_q_rad, prev.feedback_q_rad)) < still_rad:
+                    return
+                prev = snap
+            ev = self._next_event(arm)
+            if ev is None:
+                self.sleep(self._poll_s)

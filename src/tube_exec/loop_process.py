@@ -34,6 +34,9 @@ from tube_exec.trajectory import TimedTrajectory
 __all__ = ["RtLoopProcess", "open_loop"]
 
 _FAULTS = tuple(FaultName)
+# [s] the child loop polls its sockets without sleeping this long around each due EgmRobot
+# (RtLoop's spin_s): a halted vCPU woke 3-12 ms late now and then (docs/executive.md)
+SPIN_S = 0.0005
 _SLOT = 21  # doubles per arm: fb(7) ref(7) mode token ok have cycle rx mask
 
 
@@ -55,7 +58,7 @@ class _ChildLoop(RtLoop):
     """The RtLoop of the child process: commands from, events to, the parent."""
 
     def __init__(self, channels, limits, config, cmdq, evq, shm) -> None:
-        super().__init__(channels, limits, config)
+        super().__init__(channels, limits, config, spin_s=SPIN_S)
         self._commands = cmdq
         sink = _Sink(evq)
         self._events = {arm: sink for arm in channels}

@@ -13,6 +13,16 @@ plus a per-arm snapshot copied under an uncontended lock.
 
 Use :meth:`RtLoop.poll_once` to drive it step by step (tests, lock-step with a simulator) or
 :meth:`RtLoop.start` to run it in its own thread with a short GIL switch interval.
+
+Waiting (``spin_s``): sleeping in ``select`` until the next ``EgmRobot`` lets an idle CPU halt,
+and on a virtual machine waking a halted vCPU took 3-12 ms now and then: measured in
+``bench/executive.py``, 31 stale cycles in 60 s with the machine otherwise idle, 1 with the
+other core kept busy (docs/executive.md). With ``spin_s > 0`` the loop sleeps only until
+``spin_s`` before the next message is due (one EGM cycle after the first message of the
+current cycle) and polls the sockets without sleeping from then until ``3 spin_s`` after it
+(a late controller), and for up to ``spin_s`` for the other arm's message of the same cycle;
+then it sleeps again. Costs about ``spin_s / cycle`` of one core while the controller is
+punctual; the loop process uses it, a loop thread must not (it would hold the GIL).
 """
 
 from __future__ import annotations
@@ -120,6 +130,9 @@ class RtLoop:
         config: the executive configuration (fault thresholds, queue sizes, switch interval).
         dt_s: EGM cycle [s].
         clock: monotonic clock [s] (injectable for tests).
+        spin_s: poll without sleeping from this long before the next EgmRobot is due until three
+            times this long after it [s] (0: always sleep in ``select``; see the module docstring). The
+            spin is timed on ``time.monotonic`` whatever ``clock`` is.
     """
 
     def __init__(
@@ -130,9 +143,17 @@ class RtLoop:
         *,
         dt_s: float = 0.004,
         clock: Callable[[], float] = time.monotonic,
+        spin_s: float = 0.0,
     ) -> None:
+        if not 0.0 <= spin_s < dt_s / 2:
+            raise ValueError(f"spin_s must be in [0, {dt_s / 2}) s, got {spin_s}")
         self.config = config
         self.clock = clock
+        self._dt_s = float(dt_s)
+        self._spin_s = float(spin_s)
+        self._cycle_start_s = float("-inf")  # time.monotonic of the current cycle's first EgmRobot
+        self._served = 0  # arms answered in the current cycle
+        self.spin_polls = 0  # non-sleeping polls (statistics)
         self.monitor = FaultMonitor(config.faults, channels.keys())
         lag = config.faults.tracking_lag_cycles
         self._arms = {arm: _Arm(arm, ch, limits[arm], dt_s, lag) for arm, ch in channels.items()}
@@ -340,6 +361,12 @@ class RtLoop:
         a.hist_i = (a.hist_i + 1) % a.history.shape[0]
         a.hist_n += 1
         self._publish(a)
+        if self._spin_s > 0.0:
+            t = time.monotonic()
+            if t - self._cycle_start_s > self._dt_s / 2:
+                self._cycle_start_s, self._served = t, 1
+            else:
+                self._served += 1
         i = self.latency_count % self.latency_s.size
         self.latency_s[i] = self.clock() - t_rx
         self.reply_latency_s[i] = time.time() - a.channel.rx_kernel_time_s
@@ -355,7 +382,7 @@ class RtLoop:
         now = self.clock()
         self._apply_commands(now)
         try:
-            readable, _, _ = select.select(self._fds, [], [], timeout_s)
+            readable = self._wait(timeout_s) if self._spin_s > 0.0 else select.select(self._fds, [], [], timeout_s)[0]
         except (OSError, ValueError):
             return 0
         n = 0
@@ -370,6 +397,34 @@ class RtLoop:
             if f is not None:
                 self._on_fault(a, f)
         return n
+
+    def _wait(self, timeout_s: float) -> list:
+        """``select`` for readable sockets, polling without sleep around the due time."""
+        fds, spin = self._fds, self._spin_s
+        t = time.monotonic()
+        end = t + timeout_s
+        start = self._cycle_start_s
+        if self._served < len(fds) and t < start + spin:
+            spin_end = start + spin  # the other arm's message of this cycle is due now
+        else:
+            due = start + self._dt_s
+            if due + 3.0 * spin < t:  # nothing for longer than a cycle: plain wait
+                return select.select(fds, [], [], timeout_s)[0]
+            sleep_s = due - spin - t
+            if sleep_s > 0.0:
+                readable = select.select(fds, [], [], min(sleep_s, timeout_s))[0]
+                if readable or sleep_s >= timeout_s:
+                    return readable
+            spin_end = due + 3.0 * spin
+        while True:
+            readable = select.select(fds, [], [], 0.0)[0]
+            self.spin_polls += 1
+            t = time.monotonic()
+            if readable or t >= spin_end:
+                break
+        if readable or t >= end:
+            return readable
+        return select.select(fds, [], [], end - t)[0]
 
     def _go_realtime(self) -> None:
         prio = self.config.loop.realtime_priority

@@ -42,7 +42,7 @@ class FakeClock:
 
 
 class Rig:
-    def __init__(self, world, arms=tuple(Arm), egm_overrides=None, exec_overrides=None, components=()):
+    def __init__(self, world, arms=tuple(Arm), egm_overrides=None, exec_overrides=None, components=(), spin_s=0.0):
         self.world = world
         self.components = list(components)  # more cell components: tick(sim_time_s) after the step
         egm = load_egm_config()
@@ -63,7 +63,7 @@ class Rig:
         except Exception:
             self.close()
             raise
-        self.loop = RtLoop(self.channels, LIMITS, cfg, clock=self.clock)
+        self.loop = RtLoop(self.channels, LIMITS, cfg, clock=self.clock, spin_s=spin_s)
         self.feedback = {arm: [] for arm in arms}
 
     def cycle(self, n: int = 1, wait_s: float = 0.002) -> None:

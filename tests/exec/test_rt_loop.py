@@ -187,3 +187,42 @@ def test_recovery_after_collision_stop(rig):
     rig.cycle(traj.n_samples + 10)
     assert _events(rig, "done")
     np.testing.assert_allclose(rig.world.arm_q_rad(arm), HOME[arm], atol=1e-6)
+
+
+def test_spin_wait_answers_every_message_in_real_time(kin_world):
+    """The loop process's wait (poll without sleeping around the due time) in real time: every
+    EgmRobot answered before the controller's next tick, no stale cycle, the spin exercised,
+    and a wait with nothing due returns empty-handed."""
+    import time
+
+    rig = Rig(kin_world, spin_s=0.0005)
+    try:
+        traj = _traj(HOME[Arm.RIGHT], _goal(Arm.RIGHT, 0.1))
+        rig.loop.start_trajectory(Arm.RIGHT, traj)
+        n = traj.n_samples + 5
+        t_next = time.monotonic()
+        for _ in range(n):
+            t_next += DT
+            kin_world.step()
+            for c in rig.controllers.values():
+                c.tick(kin_world.sim_time_s)
+            rig.clock.t = 100.0 + kin_world.sim_time_s
+            before = rig.loop.ticks
+            while rig.loop.ticks < before + 2:
+                assert rig.loop.poll_once(0.05) > 0
+            time.sleep(max(0.0, t_next - time.monotonic()))
+        assert rig.loop.ticks == 2 * n
+        assert all(c.stale_cycles == 0 and c.late_cycles == 0 for c in rig.controllers.values())
+        assert [e.kind for e in _events(rig)] == ["done"]
+        assert rig.loop.spin_polls > 0
+        assert rig.loop.poll_once(0.01) == 0  # the controller is quiet: nothing to answer
+    finally:
+        rig.close()
+
+
+def test_spin_longer_than_half_a_cycle_is_refused():
+    from tube_exec.exec_config import load_executive_config
+    from tube_exec.rt_loop import RtLoop
+
+    with pytest.raises(ValueError, match="spin_s"):
+        RtLoop({}, LIMITS, load_executive_config(), spin_s=0.003)
