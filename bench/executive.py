@@ -50,7 +50,7 @@ sys.path[:0] = [str(ROOT / "src"), str(ROOT / "tests" / "exec")]
 from tube_common.plan import Arm  # noqa: E402
 
 DT = 0.004
-SPIN_S = 0.0005  # [s] the controller's busy wait before each tick (as the loop process's spin_s)
+SPIN_S = 0.0005  # [s] the controller's busy wait before each tick (a real controller's cycle is punctual)
 LONG_S = 0.8  # [s] moves at least this long (TOPP-RA optimum) are reported apart
 
 
@@ -205,7 +205,7 @@ def ruckig_stop_times(n: int = 2000) -> np.ndarray:
 
 
 def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, load: bool, structure: str,
-                   reach=(0.5, 0.4)) -> None:
+                   reach=(0.5, 0.4), spin_s: float | None = None) -> None:
     """The executive: the loop (a thread here, or its own process) + one MoveExecutor thread per
     arm, random moves back to back, with rospy-like threads in this process."""
     import dataclasses
@@ -226,7 +226,7 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
     if structure == "process":
         from tube_exec.loop_process import RtLoopProcess
 
-        loop = RtLoopProcess(ports, cfg)
+        loop = RtLoopProcess(ports, cfg) if spin_s is None else RtLoopProcess(ports, cfg, spin_s=spin_s)
         sys.setswitchinterval(switch_interval_s)
     else:
         channels = {arm: EgmChannel(arm, ("127.0.0.1", ports[arm])) for arm in Arm}
@@ -347,7 +347,7 @@ def gil_table(seconds: float) -> None:
 
 # ------------------------------------------------------------------------------- driver
 def run_case(name: str, seconds: float, world: str, *, busy: bool, switch_interval_s: float, structure: str,
-             reach=(0.5, 0.4)) -> dict:
+             reach=(0.5, 0.4), spin_s: float | None = None) -> dict:
     ctx = mp.get_context("spawn")
     ports = {arm: _free_port() for arm in Arm}
     c_parent, c_child = ctx.Pipe()
@@ -360,7 +360,8 @@ def run_case(name: str, seconds: float, world: str, *, busy: bool, switch_interv
         assert c_parent.recv() == "ready"
         e_parent, e_child = mp.Pipe()
         e_thread = threading.Thread(target=executive_main,
-                                    args=(e_child, ports, seconds, switch_interval_s, True, structure, reach), daemon=True)
+                                    args=(e_child, ports, seconds, switch_interval_s, True, structure, reach, spin_s),
+                                    daemon=True)
         e_thread.start()
         assert e_parent.recv() == "ready"
         if busy:
@@ -423,6 +424,7 @@ def main(argv=None) -> int:
     ap.add_argument("--large", action="store_true",
                     help="larger random moves (joint 1 up to 0.7 rad, wrist joints +-0.5 rad) instead of 0.5 / 0.4")
     ap.add_argument("--gil", action="store_true", help="only the GIL probe table (a SCHED_FIFO thread's wake-up delay)")
+    ap.add_argument("--spin", choices=("compare",), help="compare the loop process with and without its busy wait (idle only)")
     args = ap.parse_args(argv)
     if args.seconds <= 0:
         print("executive bench: --seconds must be positive", file=sys.stderr)
@@ -436,6 +438,13 @@ def main(argv=None) -> int:
         ("own process, idle", dict(busy=False, switch_interval_s=0.0005, structure="process")),
         ("own process, other core busy", dict(busy=True, switch_interval_s=0.0005, structure="process")),
     ]
+    if args.spin:
+        cases = []
+        for _ in range(2):
+            cases += [("own process, idle, no busy wait", dict(busy=False, switch_interval_s=0.0005, structure="process",
+                                                               spin_s=0.0)),
+                      ("own process, idle, busy wait 0.5 ms", dict(busy=False, switch_interval_s=0.0005,
+                                                                   structure="process", spin_s=0.0005))]
     if args.compare:
         cases += [
             ("thread, 0.5 ms switch, idle", dict(busy=False, switch_interval_s=0.0005, structure="thread")),

@@ -34,9 +34,9 @@ from tube_exec.trajectory import TimedTrajectory
 __all__ = ["RtLoopProcess", "open_loop"]
 
 _FAULTS = tuple(FaultName)
-# [s] the child loop polls its sockets without sleeping this long around each due EgmRobot
-# (RtLoop's spin_s): a halted vCPU woke 3-12 ms late now and then (docs/executive.md)
-SPIN_S = 0.0005
+# [s] default of the child loop's busy wait around each due EgmRobot (RtLoop's spin_s): off, as
+# on this project's VM it did not reduce the stale cycles (docs/executive.md, bench --spin compare)
+SPIN_S = 0.0
 _SLOT = 21  # doubles per arm: fb(7) ref(7) mode token ok have cycle rx mask
 
 
@@ -57,8 +57,8 @@ class _Sink:
 class _ChildLoop(RtLoop):
     """The RtLoop of the child process: commands from, events to, the parent."""
 
-    def __init__(self, channels, limits, config, cmdq, evq, shm) -> None:
-        super().__init__(channels, limits, config, spin_s=SPIN_S)
+    def __init__(self, channels, limits, config, cmdq, evq, shm, spin_s: float = SPIN_S) -> None:
+        super().__init__(channels, limits, config, spin_s=spin_s)
         self._commands = cmdq
         sink = _Sink(evq)
         self._events = {arm: sink for arm in channels}
@@ -83,7 +83,7 @@ class _ChildLoop(RtLoop):
             buf[o + 20] = float(mask)
 
 
-def _child_main(ports, host, config, cmdq, evq, shm, ready, stop) -> None:
+def _child_main(ports, host, config, cmdq, evq, shm, ready, stop, spin_s=SPIN_S) -> None:
     from tube_exec.egm_client import EgmChannel
     from tube_exec.limits import load_arm_limits
 
@@ -92,7 +92,7 @@ def _child_main(ports, host, config, cmdq, evq, shm, ready, stop) -> None:
         for arm, port in ports.items():
             channels[arm] = EgmChannel(arm, (host, int(port)))
         limits = {arm: load_arm_limits(arm) for arm in ports}
-        loop = _ChildLoop(channels, limits, config, cmdq, evq, shm)
+        loop = _ChildLoop(channels, limits, config, cmdq, evq, shm, spin_s)
     except Exception as exc:  # reported to the parent, which raises it
         for ch in channels.values():
             ch.close()
@@ -114,13 +114,15 @@ class RtLoopProcess:
         config: the executive configuration.
         host: address to bind.
         start_timeout_s: how long to wait for the child to bind its sockets [s].
+        spin_s: the child loop's busy wait around each due EgmRobot (:class:`RtLoop`'s
+            ``spin_s``) [s]; 0 sleeps in ``select`` only.
 
     Raises:
         StateError: the child could not start (e.g. a port in use); the message says why.
     """
 
     def __init__(self, ports: Mapping[Arm, int], config: ExecutiveConfig, *, host: str = "127.0.0.1",
-                 start_timeout_s: float = 20.0) -> None:
+                 start_timeout_s: float = 20.0, spin_s: float = SPIN_S) -> None:
         self.config = config
         self._arms = tuple(ports)
         ctx = mp.get_context("spawn")
@@ -130,7 +132,8 @@ class RtLoopProcess:
         self._stop = ctx.Event()
         ready = ctx.Event()
         self._proc = ctx.Process(target=_child_main, name="egm-rt-loop",
-                                 args=(dict(ports), host, config, self._cmdq, self._evq, self._shm, ready, self._stop),
+                                 args=(dict(ports), host, config, self._cmdq, self._evq, self._shm, ready, self._stop,
+                                       float(spin_s)),
                                  daemon=True)
         self._local = {arm: collections.deque() for arm in self._arms}
         self._faults: dict[Arm, dict[FaultName, Fault]] = {arm: {} for arm in self._arms}

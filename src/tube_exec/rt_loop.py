@@ -14,15 +14,14 @@ plus a per-arm snapshot copied under an uncontended lock.
 Use :meth:`RtLoop.poll_once` to drive it step by step (tests, lock-step with a simulator) or
 :meth:`RtLoop.start` to run it in its own thread with a short GIL switch interval.
 
-Waiting (``spin_s``): sleeping in ``select`` until the next ``EgmRobot`` lets an idle CPU halt,
-and on a virtual machine waking a halted vCPU took 3-12 ms now and then: measured in
-``bench/executive.py``, 31 stale cycles in 60 s with the machine otherwise idle, 1 with the
-other core kept busy (docs/executive.md). With ``spin_s > 0`` the loop sleeps only until
-``spin_s`` before the next message is due (one EGM cycle after the first message of the
-current cycle) and polls the sockets without sleeping from then until ``3 spin_s`` after it
+Waiting (``spin_s``, off by default): with ``spin_s > 0`` the loop sleeps in ``select`` only
+until ``spin_s`` before the next ``EgmRobot`` is due (one EGM cycle after the first message of
+the current cycle) and polls the sockets without sleeping from then until ``3 spin_s`` after it
 (a late controller), and for up to ``spin_s`` for the other arm's message of the same cycle;
-then it sleeps again. Costs about ``spin_s / cycle`` of one core while the controller is
-punctual; the loop process uses it, a loop thread must not (it would hold the GIL).
+then it sleeps again (about ``spin_s / cycle`` of one core while the controller is punctual).
+Meant for a machine whose idle CPUs wake slowly; on this project's VM it made no measurable
+difference to the stale cycles (``bench/executive.py --spin compare``, docs/executive.md). Only
+for a loop in its own process: a loop thread that spins holds the GIL.
 """
 
 from __future__ import annotations

@@ -180,7 +180,7 @@ def time_parameterize(
         if line is not None:
             q, dq, ddq = line
         else:
-            q, dq, ddq = _box_smooth(q, dq, ddq, _box_length(ddq, limits, dt_s))
+            q, dq, ddq = _box_smooth(q, dq, ddq, _box_length(ddq, limits, dt_s, q, dq))
     result = TimedTrajectory(dt_s, duration, _ro(q), _ro(dq), _ro(ddq))
     return TimingResult(TimingStatus.OK, "", result, time.perf_counter() - t0)
 
@@ -299,15 +299,36 @@ def _straight_line(q0, q1, limits: ArmLimits, v, a, dt_s: float):
     return q, dq, ddq
 
 
-def _box_length(ddq: np.ndarray, limits: ArmLimits, dt_s: float) -> int:
-    """Samples of the moving average that bounds the jerk by the arm's jerk limits.
+def _box_length(ddq: np.ndarray, limits: ArmLimits, dt_s: float, q=None, dq=None) -> int:
+    """Samples n of the moving average that bounds the jerk by the arm's jerk limits.
 
-    After a moving average over T the jerk is (a(t) - a(t - T)) / T, at most the range of a
-    joint's acceleration over T: T = max over joints of range / jerk limit.
+    After a moving average over n samples the jerk is (a[k] - a[k - n]) / (n dt), with the
+    trajectory at rest before and after: the smallest n for which that stays within every
+    joint's jerk limit, for TOPP-RA's accelerations and for the finite-difference
+    accelerations of the velocity and position samples (what the controller sees). At most
+    the range of a joint's acceleration over its jerk limit (a full reversal, 2 a / j), often
+    less.
     """
-    spread = np.ptp(np.concatenate([ddq, np.zeros((1, 7))]), axis=0)
-    ramp_s = float(np.max(spread / np.asarray(limits.jerk_rad_s3)))
-    return max(1, int(np.ceil(ramp_s / dt_s)) + 1)
+    jerk = np.asarray(limits.jerk_rad_s3)
+    z = np.zeros((1, 7))
+    series = [np.vstack([z, ddq, z])]
+    if dq is not None:
+        series.append(np.diff(np.vstack([z, dq, z]), axis=0) / dt_s)
+    if q is not None:
+        qq = np.vstack([q[:1], q[:1], q, q[-1:], q[-1:]])
+        series.append(np.diff(qq, n=2, axis=0) / dt_s**2)
+    spread = max(float(np.max(np.ptp(a, axis=0) / jerk)) for a in series)
+    n_max = max(1, int(np.ceil(spread / dt_s)) + 1)
+    for n in range(1, n_max):
+        ok = True
+        for a in series:
+            pad = np.vstack([np.zeros((n, 7)), a, np.zeros((n, 7))])
+            if np.any(np.abs(pad[n:] - pad[:-n]) > jerk * n * dt_s * (1 - 1e-9)):
+                ok = False
+                break
+        if ok:
+            return n
+    return n_max
 
 
 def _box_smooth(q, dq, ddq, n: int):
