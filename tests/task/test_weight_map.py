@@ -224,3 +224,25 @@ def test_no_returned_move_is_ever_forbidden_by_the_weight_map(seed, n_tubes, n_r
                 assert is_legal(cur, m)
                 cur = cur.apply(m)
             assert cur.is_solved()
+
+
+def test_records_on_a_misplaced_tube_make_the_search_move_its_neighbours():
+    # a combined-planner situation: the short '2' at (4,1) failed to be picked in five 3x3
+    # patterns (tall '1's nearby) and the '2' at (0,2) in two. The guide counts a misplaced
+    # tube whose present pattern is recorded as not pickable now, so moving a neighbour (a new
+    # pattern) pays: solved within a few hundred expansions (9664 before, about 12 s)
+    rows = "112.....33/1.1.....33/111..2..3./..1......./121..2...1"
+    s = state(rows, "/".join(["111.222.33"] * 5))
+    wm = WeightMap.from_dict({"pick": [
+        {"rack": "main", "row": 0, "col": 2, "pattern": p} for p in ("###/121/...", "###/12./.1.")
+    ] + [
+        {"rack": "main", "row": 4, "col": 1, "pattern": p}
+        for p in ("1../121/###", "1.1/121/###", "1.1/12./###", "1.1/.21/###", "..1/121/###")
+    ]})
+    res = plan_task(s, weight_map=wm, max_expanded=3000, timeout_s=120)
+    assert res.status is TaskStatus.SOLVED
+    cur = s
+    for m in res.moves:
+        assert wm.allows(cur, m) and is_legal(cur, m)
+        cur = cur.apply(m)
+    assert cur.is_solved()

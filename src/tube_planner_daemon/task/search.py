@@ -36,6 +36,7 @@ from typing import Any, Mapping
 
 from tube_common.errors import ProblemFormatError
 from tube_common.problem import Problem, TYPE_CHARS
+from tube_planner_daemon.task.fill import must_fill_mask, unfillable_mask
 from tube_planner_daemon.task.frozen import frozen_problem
 from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, accessible_mask
 from tube_planner_daemon.task.weights import WeightMap
@@ -350,6 +351,7 @@ def _search(
 
 
 _DIG_MAX = 4  #: fallback from a stuck state with at most this many misplaced tubes digs them out
+_UNFILLABLE = 2  #: guide: cost per must-fill goal hole that no fill order reaches (fill.py)
 _BURIED = 1  #: guide: extra cost of a misplaced tube that single moves of pickable tubes cannot free
 
 
@@ -372,6 +374,8 @@ class _Expander:
         self.evaluated = 0
         self.dig = False  # digging: only tubes near misplaced ones move, guide _dig_guide
         self.dig_dest = False  # digging guide also counts opening a destination hole per type
+        self.fill_weight = 0  # guide: cost per must-fill goal hole that cannot be filled (0: off)
+        self._fill_cache: dict[tuple[int, int], int] = {}
         stride = self.lay.stride
         self.pattern_masks: dict[int, tuple[int, ...]] = {}
         for i, hole in enumerate(self.lay.holes):
@@ -408,6 +412,9 @@ class _Expander:
         m = misplaced.bit_count()
         out: list[tuple[int, int, bytes, int, int]] = []
         p = accessible_mask(lay, occ) & occ
+        # must-fill holes (fill.py) only arise where a type's empty admitting holes barely
+        # cover its misplaced tubes; one move changes that slack by at most 2
+        check_fill = bool(self.fill_weight) and m > 0 and self._near_tight(occ, cells, mis_t, m)
         if self.dig:
             # digging: only tubes within two holes of a misplaced tube move
             stride = lay.stride
@@ -459,19 +466,76 @@ class _Expander:
                 # a1: holes whose blocking tubes could all be picked now (one move each)
                 a1 = accessible_mask(lay, occ_c & ~a0)
                 mis_c = mis_wo if d_ok else mis_wo | lowd
-                guide = m1 + (mis_c & ~a0).bit_count() + _BURIED * (mis_c & ~a1).bit_count()
+                a0_pick = a0
+                child_b = None
+                if use_wm and mis_c & a0 & compiled.pick_hole_mask:
+                    # a misplaced tube whose pick is recorded as failed in its present pattern
+                    # counts as not pickable now: moving a neighbour (a new pattern) then pays
+                    child_b = bytes(child)
+                    for i in _bits(mis_c & a0 & compiled.pick_hole_mask):
+                        if compiled.pick_blocked(child_b, i):
+                            a0_pick &= ~(1 << i)
+                guide = m1 + (mis_c & ~a0_pick).bit_count() + _BURIED * (mis_c & ~a1).bit_count()
                 empty_c = real & ~occ_c
+                mis_by_t = {}
                 for t, mt in mis_t.items():
                     if t == k:
                         mt = (mt & ~low) | (0 if d_ok else lowd)
                     if mt:
+                        mis_by_t[t] = mt
                         e = empty_c & admit[t]
-                        if not e & a0:
+                        ea = e & a0
+                        if use_wm and ea and not ea & ~compiled.place_hole_mask:
+                            # every open hole admitting the type has place records: drop the
+                            # ones whose present pattern is recorded as failed for this type
+                            if child_b is None:
+                                child_b = bytes(child)
+                            for i in _bits(ea):
+                                if compiled.place_pattern_blocked(child_b, i, t):
+                                    ea &= ~(1 << i)
+                        if not ea:
                             guide += 1 if (e & a1 or not e) else 2
+                if check_fill:
+                    guide += self.fill_weight * self.unfillable(occ_c, mis_c, mis_by_t)
                 out.append((s, d, bytes(child), m1, guide))
         self.evaluated += len(out)
         return m, out
 
+
+    def _near_tight(self, occ: int, cells: bytes, mis_t: dict[int, int], m: int) -> bool:
+        """True if some child of this state may have must-fill holes: a type whose empty
+        admitting holes exceed its misplaced tubes by at most 2, or all empty holes admitting
+        a misplaced type exceed the misplaced count by at most 4."""
+        misplaced = 0
+        for mt in mis_t.values():
+            misplaced |= mt
+        free = self.real & ~(occ & ~misplaced)
+        admit = self.admit
+        present = {b for b in set(cells) if b != _EMPTY_B}
+        union = 0
+        for t in present:
+            e = free & admit[t]
+            mt = mis_t.get(t, 0)
+            if mt:
+                union |= e
+            if e.bit_count() - mt.bit_count() <= 2:
+                return True
+        return union.bit_count() - m <= 4
+
+    def unfillable(self, occ: int, misplaced: int, mis_by_t: dict[int, int]) -> int:
+        """Number of must-fill goal holes (:mod:`.fill`) that no fill order reaches while the
+        tubes standing right stay put; cached on (tubes standing right, must-fill holes)."""
+        fill = must_fill_mask(self.lay, occ, mis_by_t)
+        if not fill:
+            return 0
+        key = (occ & ~misplaced, fill)
+        n = self._fill_cache.get(key)
+        if n is None:
+            if len(self._fill_cache) > 200_000:
+                self._fill_cache.clear()
+            n = unfillable_mask(self.lay, key[0], fill).bit_count()
+            self._fill_cache[key] = n
+        return n
 
     def _dig_guide(self, occ: int, m: int, misplaced: int, types: list[int] | tuple[int, ...] = ()) -> int:
         """Guide for digging out a few buried tubes: ``m`` plus, per misplaced tube, the cheapest
@@ -499,6 +563,13 @@ class _Expander:
         return total
 
 
+def _bits(x: int):  # type: ignore[no-untyped-def]
+    while x:
+        low = x & -x
+        yield low.bit_length() - 1
+        x ^= low
+
+
 def _plan_moves(start: TaskState, pairs: list[tuple[int, int]]) -> tuple[TaskMove, ...]:
     lay = start.layout
     moves = []
@@ -509,6 +580,8 @@ def _plan_moves(start: TaskState, pairs: list[tuple[int, int]]) -> tuple[TaskMov
     return tuple(moves)
 
 
+_DEEP_DEPTH = 7  #: hill-climbing on a plateau: deepest digging step [moves]
+_DEEP_BEAM = 32  #: ... and states kept per depth
 _RESTARTS = 20  #: randomised hill-climbing restarts after the first, deterministic one
 _RESTART_SHARE = 0.2  #: restarts stop after this share of the time budget
 _RESTART_FACTOR = 1.0  #: ... or after this many times the expansions of the first hill-climb
@@ -579,7 +652,7 @@ def _search_fast(
     # where hill-climbing got stuck with the fewest misplaced tubes: (m, prefix of moves, cells)
     stuck: list[tuple[int, list[tuple[int, int]], bytes]] = []
     try:
-        best = _hill_climb(start, exp, tick, counts, stuck=stuck)
+        best = _hill_climb(start, exp, tick, counts, stuck=stuck, deep=False)
         # randomised restarts: keep the shortest plan; stop early once the bound is met
         attempt = 0
         # restarts may spend _RESTART_FACTOR times the expansions of the first climb (so that
@@ -596,7 +669,7 @@ def _search_fast(
             plan = _hill_climb(
                 start, exp, tick, counts, rng=random.Random(attempt), noise=_NOISE,
                 beam=_RESTART_BEAM, max_depth=_RESTART_DEPTH,
-                max_moves=None if best is None else len(best) - 1, stuck=stuck,
+                max_moves=None if best is None else len(best) - 1, stuck=stuck, deep=False,
             )
             if plan is not None and (best is None or len(plan) < len(best)):
                 best = plan
@@ -604,7 +677,15 @@ def _search_fast(
         if best is None and not stuck:
             return budget_result()
     if best is None and stuck:
-        # every climb got stuck on a plateau: from the stuck state nearest to the goal, escape
+        # every climb got stuck on a plateau: climb once more, with the guide counting the
+        # goal holes that can no longer be filled (fill.py) and digging deeper on plateaus
+        exp.fill_weight = _UNFILLABLE
+        try:
+            best = _hill_climb(start, exp, tick, counts, stuck=stuck, deep=True)
+        except _Budget:
+            return budget_result()
+    if best is None and stuck:
+        # still stuck: from the stuck state nearest to the goal, escape
         # with bounded searches and climb on, within a share of the time budget
         escape_until = t0 + _ESCAPE_SHARE * timeout_s
 
@@ -793,6 +874,7 @@ def _hill_climb(  # type: ignore[no-untyped-def]
     max_depth: int = 4,
     max_moves: int | None = None,
     stuck: list[tuple[int, list[tuple[int, int]], bytes]] | None = None,
+    deep: bool = True,
 ) -> list[tuple[int, int]] | None:
     """Stage 1 of :func:`_search_fast`: the plan as (src, dst) pairs, or None if stuck or too long.
 
@@ -810,36 +892,18 @@ def _hill_climb(  # type: ignore[no-untyped-def]
     plan: list[tuple[int, int]] = []
     rand = rng.random if rng is not None else None
     while m > 0:
-        frontier: list[tuple[bytes, tuple[tuple[int, int], ...]]] = [(cells, ())]
-        local = {cells}
-        chosen = None
-        for _depth in range(max_depth):
-            # a state with fewer misplaced tubes is one direct move from a frontier state:
-            # look for those first, expand everything only when there is none
-            better = []
-            for fcells, seq in frontier:
-                tick()
-                for s, d, child, m1, guide in exp.children(fcells, direct_only=True)[1]:
-                    if m1 < m and child not in committed:
-                        key = guide + noise * rand() if rand is not None else guide
-                        better.append((key, m1, child, seq + ((s, d),), guide))
-            if better:
-                chosen = min(better, key=lambda e: (e[0], e[1]))
-                break
-            rest = []
-            for fcells, seq in frontier:
-                tick()
-                _, kids = exp.children(fcells)
-                for s, d, child, m1, guide in kids:
-                    if child in local or child in committed:
-                        continue
-                    local.add(child)
-                    key = guide + noise * rand() if rand is not None else guide
-                    rest.append((key, m1, child, seq + ((s, d),), guide))
-            rest.sort(key=lambda e: (e[0], e[1]))
-            frontier = [(e[2], e[3]) for e in rest[:beam]]
-            if not frontier:
-                break
+        chosen = _local_search(exp, tick, cells, m, committed, rand, noise, beam, max_depth)
+        if chosen is None and deep:
+            # a plateau deeper than max_depth: dig (only tubes near the misplaced ones move,
+            # ranked by the cost of clearing their patterns), deeper and wider
+            for dest in (False, True):
+                exp.dig, exp.dig_dest = True, dest
+                try:
+                    chosen = _local_search(exp, tick, cells, m, committed, rand, noise, _DEEP_BEAM, _DEEP_DEPTH)
+                finally:
+                    exp.dig = exp.dig_dest = False
+                if chosen is not None:
+                    break
         if chosen is None:
             if stuck is not None:
                 stuck.append((m, list(plan), cells))
@@ -852,6 +916,51 @@ def _hill_climb(  # type: ignore[no-untyped-def]
         if m < counts["best"]:
             counts["best"] = m
     return plan
+
+
+def _local_search(  # type: ignore[no-untyped-def]
+    exp: _Expander,
+    tick: Any,
+    cells: bytes,
+    m: int,
+    committed: set[bytes],
+    rand: Any,
+    noise: float,
+    beam: int,
+    max_depth: int,
+):
+    """One step of :func:`_hill_climb`: a beam-limited breadth-first search from ``cells``
+    (``m`` misplaced) for the nearest states with fewer misplaced tubes; the best as
+    ``(key, m, cells, moves, guide)``, or None if there is none within ``max_depth``."""
+    frontier: list[tuple[bytes, tuple[tuple[int, int], ...]]] = [(cells, ())]
+    local = {cells}
+    for _depth in range(max_depth):
+        # a state with fewer misplaced tubes is one direct move from a frontier state:
+        # look for those first, expand everything only when there is none
+        better = []
+        for fcells, seq in frontier:
+            tick()
+            for s, d, child, m1, guide in exp.children(fcells, direct_only=True)[1]:
+                if m1 < m and child not in committed:
+                    key = guide + noise * rand() if rand is not None else guide
+                    better.append((key, m1, child, seq + ((s, d),), guide))
+        if better:
+            return min(better, key=lambda e: (e[0], e[1]))
+        rest = []
+        for fcells, seq in frontier:
+            tick()
+            _, kids = exp.children(fcells)
+            for s, d, child, m1, guide in kids:
+                if child in local or child in committed:
+                    continue
+                local.add(child)
+                key = guide + noise * rand() if rand is not None else guide
+                rest.append((key, m1, child, seq + ((s, d),), guide))
+        rest.sort(key=lambda e: (e[0], e[1]))
+        frontier = [(e[2], e[3]) for e in rest[:beam]]
+        if not frontier:
+            break
+    return None
 
 
 def _best_first(  # type: ignore[no-untyped-def]

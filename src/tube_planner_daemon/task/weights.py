@@ -278,11 +278,22 @@ class _Compiled:
         # (OR, not sum: several pair records share a source or a destination hole)
         self.pick_mask = _mask_of(self.pick) | _mask_of(i for i, _ in self.pair)
         self.place_mask = _mask_of(self.place) | _mask_of(j for _, j in self.pair)
+        self.pick_hole_mask = _mask_of(self.pick)  # holes with pick records (not pairs)
+        self.place_hole_mask = _mask_of(self.place)  # holes with place records (not pairs)
 
     def pick_blocked(self, cells: bytes, s: int) -> bool:
         """True if a pick record forbids picking from ``s`` in ``cells``."""
         pats = self.pick.get(s)
         return bool(pats) and self.layout.neighbourhood(cells, s) in pats  # type: ignore[operator]
+
+    def place_pattern_blocked(self, cells: bytes, d: int, tube_type: int) -> bool:
+        """True if a place record forbids a tube of ``tube_type`` (a byte) into ``d`` with the
+        pattern ``d`` has in ``cells`` (a source tube already out; pair records not checked)."""
+        places = self.place.get(d)
+        if not places:
+            return False
+        pattern = self.layout.neighbourhood(cells, d)
+        return (pattern, chr(tube_type)) in places or (pattern, None) in places
 
     def place_blocked(self, cells: bytes, s: int, d: int) -> bool:
         """True if a place or pair record forbids the move ``s`` -> ``d`` in ``cells`` (before the move)."""
