@@ -9,8 +9,10 @@ Prints one table row per case:
   EgmSensor sent (wake-up, GIL waits and the tick itself) [ms];
 * stale: controller cycles without a fresh reference (count and share of all cycles);
 * stale: controller cycles without a fresh reference although the previous EgmRobot left at
-  least half a cycle before (count and share of all cycles); late: cycles the controller
-  ticked too soon after a late tick of its own (the executive had no time to answer);
+  least half a cycle before (count and share of all cycles); unanswered by the loop: EgmRobot
+  messages the loop never answered because a newer one had arrived by the time it read its
+  socket (seqno gaps: the loop was not running); late: cycles the controller ticked too soon
+  after a late tick of its own (the executive had no time to answer);
 * timing: time-parameterisation before each move starts, p50 / max [ms] (straight moves:
   ruckig along the segment); TOPP-RA: the same paths through TOPP-RA, run by the bench after
   each move for the reference optimum, p50 / max [ms]; ruckig: one stop update p50 / p99 [us];
@@ -287,7 +289,9 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
     loop.close()
     reply = loop.reply_latencies()
     proc = loop.latencies()
-    conn.send({"reply_s": reply, "proc_s": proc, "ruckig_s": ruckig_s, "results": results, "load": load_out})
+    missed = sum(loop.missed_messages().values())
+    conn.send({"reply_s": reply, "proc_s": proc, "ruckig_s": ruckig_s, "results": results, "load": load_out,
+               "missed": missed})
 
 
 # ------------------------------------------------------------------------------- GIL probe
@@ -406,7 +410,7 @@ def row(case: dict) -> str:
         return float(np.percentile(a, q)) if a.size else float("nan")
 
     return (f"| {case['name']} | {pct(reply, 50):.3f} / {pct(reply, 99):.3f} / {reply.max() if reply.size else float('nan'):.2f} "
-            f"| {stale} ({100.0 * stale / max(total, 1):.3f} %) | {late_cycles} "
+            f"| {stale} ({100.0 * stale / max(total, 1):.3f} %) | {ex.get('missed', 0)} | {late_cycles} "
             f"| {pct(timing, 50):.1f} / {timing.max() if timing.size else float('nan'):.1f} "
             f"| {pct(toppra, 50):.1f} / {toppra.max() if toppra.size else float('nan'):.1f} "
             f"| {pct(rk, 50):.0f} / {pct(rk, 99):.0f} | {ratios.mean() if ratios.size else float('nan'):.3f} / "
@@ -455,11 +459,12 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.1f} at start, "
           f"world {args.world}, {args.seconds:.0f} s per case, both arms streaming, rospy-like load threads")
-    print("| case | reply latency p50 / p99 / max [ms] | stale cycles | late cycles | timing p50 / max [ms] "
+    print("| case | reply latency p50 / p99 / max [ms] | stale cycles | unanswered by the loop | late cycles "
+          "| timing p50 / max [ms] "
           "| TOPP-RA p50 / max [ms] | ruckig stop p50 / p99 [us] "
           "| executed / optimum mean / max | same, moves with optimum >= 0.8 s (n) | streamed / optimum mean | moves | faults "
           "| late controller ticks |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, kw in cases:
         case = run_case(name, args.seconds, args.world, reach=(0.7, 0.5) if args.large else (0.5, 0.4), **kw)
         print(row(case), flush=True)

@@ -102,7 +102,7 @@ def _child_main(ports, host, config, cmdq, evq, shm, ready, stop, spin_s=SPIN_S)
     try:
         loop.run(stop, wait_s=0.02)
     finally:
-        evq.put(("stats", loop.latencies(), loop.reply_latencies(), loop.realtime))
+        evq.put(("stats", loop.latencies(), loop.reply_latencies(), loop.realtime, loop.missed_messages()))
         loop.close()
 
 
@@ -245,6 +245,10 @@ class RtLoopProcess:
     def reply_latencies(self) -> np.ndarray:
         """Reply latencies from the kernel's receive timestamp [s] (available after :meth:`close`)."""
         return self.stats[1] if self.stats else np.zeros(0)
+
+    def missed_messages(self) -> dict[Arm, int]:
+        """See :meth:`RtLoop.missed_messages` (available after :meth:`close`; empty before)."""
+        return dict(self.stats[3]) if self.stats else {}
 
     def close(self, timeout_s: float = 5.0) -> None:
         """Stop the child, collect its statistics, release the queues (idempotent)."""

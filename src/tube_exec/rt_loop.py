@@ -109,6 +109,8 @@ class _Arm:
         self.history = np.zeros((lag, 7))
         self.hist_i = 0
         self.hist_n = 0
+        self.last_seqno = -1
+        self.missed = 0  # EgmRobot messages never answered: the loop woke after a newer one arrived
         self.have_feedback = False
         self.token = 0
         self.pending_start: tuple[int, TimedTrajectory] | None = None
@@ -250,6 +252,11 @@ class RtLoop:
         n = min(self.latency_count, self.reply_latency_s.size)
         return self.reply_latency_s[:n].copy()
 
+    def missed_messages(self) -> dict[Arm, int]:
+        """Per arm, EgmRobot messages that were never answered: a newer one had arrived by the
+        time the loop read its socket (it answers the newest only), or a datagram was lost."""
+        return {arm: a.missed for arm, a in self._arms.items()}
+
     @property
     def arms(self) -> tuple[Arm, ...]:
         """The arms this loop drives."""
@@ -340,6 +347,9 @@ class RtLoop:
         if first or robot.seqno == 0:
             a.streamer.reset(a.feedback)  # a (new) session: hold where the robot is
             a.hist_n = 0
+        elif robot.seqno > a.last_seqno + 1 >= 1:
+            a.missed += robot.seqno - a.last_seqno - 1  # (or lost on the way: UDP)
+        a.last_seqno = robot.seqno
         a.have_feedback = True
         fault = self.monitor.on_robot_message(a.arm, robot, t_rx)
         a.states_ok = bool(robot.motor == MotorState.ON and robot.mci == MciState.RUNNING

@@ -60,6 +60,7 @@ def test_both_arms_stream_a_trajectory_tracked_within_tolerance(rig):
         a = np.diff(v, axis=0) / DT
         assert np.all(np.abs(a) <= LIMITS[arm].acceleration_rad_s2 * 1.05)
         assert rig.controllers[arm].stale_cycles == 0
+    assert rig.loop.missed_messages() == {arm: 0 for arm in Arm}
     lat = rig.loop.latencies()
     assert lat.size > 0 and np.all(lat >= 0)
     reply = rig.loop.reply_latencies()  # from the kernel's receive timestamp
@@ -226,3 +227,17 @@ def test_spin_longer_than_half_a_cycle_is_refused():
 
     with pytest.raises(ValueError, match="spin_s"):
         RtLoop({}, LIMITS, load_executive_config(), spin_s=0.003)
+
+
+def test_a_message_the_loop_read_too_late_to_answer_is_counted_as_missed(rig):
+    """Two EgmRobot in the socket before the loop reads it: it answers the newest only, the
+    older one counts as missed (and the controller saw a stale cycle)."""
+    for _ in range(2):
+        rig.world.step()
+        for c in rig.controllers.values():
+            c.tick(rig.world.sim_time_s)
+    rig.clock.t = 100.0 + rig.world.sim_time_s
+    rig.loop.poll_once(0.05)
+    rig.cycle(2)
+    assert rig.loop.missed_messages() == {arm: 1 for arm in Arm}
+    assert all(c.stale_cycles == 1 for c in rig.controllers.values())
