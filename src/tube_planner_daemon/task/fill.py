@@ -12,16 +12,18 @@ stay -- empties all of them. Peeling is monotone (emptying a hole never closes a
 so removing whole layers at once finds the largest fillable set.
 
 If some must-fill hole is left, no plan reaches the goal without moving a tube that stands
-where its goal admits it now: at least one move more than the misplaced count. The search's
-guide counts these holes, so that hill-climbing fills goal regions from the inside out
-instead of walling in their last holes.
+where its goal admits it now: at least one move more than the misplaced count. The same holds
+when a type has fewer *live* free holes -- accessible with every hole but the staying tubes
+empty, the most open they can ever be -- than misplaced tubes, whether tight or not
+(:func:`fill_shortfall`). The search's guide counts these holes, so that hill-climbing fills
+goal regions from the inside out instead of walling in their last holes.
 """
 
 from __future__ import annotations
 
 from tube_planner_daemon.task.state import RackLayout, accessible_mask
 
-__all__ = ["must_fill_mask", "unfillable_mask"]
+__all__ = ["fill_shortfall", "must_fill_mask", "unfillable_mask"]
 
 
 def unfillable_mask(layout: RackLayout, fixed: int, fill: int) -> int:
@@ -80,3 +82,33 @@ def must_fill_mask(layout: RackLayout, occ: int, misplaced_by_type: dict[int, in
     if any_type and any_type.bit_count() <= total:
         out |= any_type
     return out
+
+
+def fill_shortfall(layout: RackLayout, occ: int, misplaced_by_type: dict[int, int]) -> int:
+    """How many goal holes the misplaced tubes lack while the tubes standing right stay put.
+
+    The larger of: the must-fill holes left by :func:`unfillable_mask`, and the sum over
+    types of misplaced tubes minus *live* free holes admitting the type (free holes that are
+    accessible when only the staying tubes stand: a hole that is not can never be filled
+    without moving one of them). Zero is necessary for a plan that moves only misplaced tubes.
+
+    Args:
+        layout: the racks.
+        occ: occupancy bitboard.
+        misplaced_by_type: type byte -> bitboard of the misplaced tubes of that type.
+    """
+    misplaced = 0
+    for mt in misplaced_by_type.values():
+        misplaced |= mt
+    fixed = occ & ~misplaced
+    free = layout.real_mask & ~fixed
+    live = accessible_mask(layout, fixed) & free
+    admit = layout.admit
+    deficit = 0
+    for t, mt in misplaced_by_type.items():
+        short = mt.bit_count() - (live & admit[t]).bit_count()
+        if short > 0:
+            deficit += short
+    fill = must_fill_mask(layout, occ, misplaced_by_type)
+    peel = unfillable_mask(layout, fixed, fill).bit_count() if fill else 0
+    return max(deficit, peel)

@@ -36,7 +36,7 @@ from typing import Any, Mapping
 
 from tube_common.errors import ProblemFormatError
 from tube_common.problem import Problem, TYPE_CHARS
-from tube_planner_daemon.task.fill import must_fill_mask, unfillable_mask
+from tube_planner_daemon.task.fill import fill_shortfall
 from tube_planner_daemon.task.frozen import frozen_problem
 from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, accessible_mask
 from tube_planner_daemon.task.weights import WeightMap
@@ -375,7 +375,7 @@ class _Expander:
         self.dig = False  # digging: only tubes near misplaced ones move, guide _dig_guide
         self.dig_dest = False  # digging guide also counts opening a destination hole per type
         self.fill_weight = 0  # guide: cost per must-fill goal hole that cannot be filled (0: off)
-        self._fill_cache: dict[tuple[int, int], int] = {}
+        self._fill_cache: dict[tuple[int, tuple[tuple[int, int], ...]], int] = {}
         stride = self.lay.stride
         self.pattern_masks: dict[int, tuple[int, ...]] = {}
         for i, hole in enumerate(self.lay.holes):
@@ -412,9 +412,7 @@ class _Expander:
         m = misplaced.bit_count()
         out: list[tuple[int, int, bytes, int, int]] = []
         p = accessible_mask(lay, occ) & occ
-        # must-fill holes (fill.py) only arise where a type's empty admitting holes barely
-        # cover its misplaced tubes; one move changes that slack by at most 2
-        check_fill = bool(self.fill_weight) and m > 0 and self._near_tight(occ, cells, mis_t, m)
+        check_fill = bool(self.fill_weight) and m > 0
         if self.dig:
             # digging: only tubes within two holes of a misplaced tube move
             stride = lay.stride
@@ -460,7 +458,16 @@ class _Expander:
                         [t for t, mt in mis_t.items() if (mt & ~low if t == k else mt) or (t == k and not d_ok)]
                         if self.dig_dest else ()
                     )
-                    out.append((s, d, bytes(child), m1, self._dig_guide(occ_c, m1, mis_c, types_c)))
+                    guide = self._dig_guide(occ_c, m1, mis_c, types_c)
+                    if check_fill:
+                        mis_by_t = {}
+                        for t, mt in mis_t.items():
+                            if t == k:
+                                mt = (mt & ~low) | (0 if d_ok else lowd)
+                            if mt:
+                                mis_by_t[t] = mt
+                        guide += self.fill_weight * self.unfillable(occ_c, mis_c, mis_by_t)
+                    out.append((s, d, bytes(child), m1, guide))
                     continue
                 a0 = accessible_mask(lay, occ_c)
                 # a1: holes whose blocking tubes could all be picked now (one move each)
@@ -502,38 +509,28 @@ class _Expander:
         return m, out
 
 
-    def _near_tight(self, occ: int, cells: bytes, mis_t: dict[int, int], m: int) -> bool:
-        """True if some child of this state may have must-fill holes: a type whose empty
-        admitting holes exceed its misplaced tubes by at most 2, or all empty holes admitting
-        a misplaced type exceed the misplaced count by at most 4."""
-        misplaced = 0
-        for mt in mis_t.values():
-            misplaced |= mt
-        free = self.real & ~(occ & ~misplaced)
-        admit = self.admit
-        present = {b for b in set(cells) if b != _EMPTY_B}
-        union = 0
-        for t in present:
-            e = free & admit[t]
-            mt = mis_t.get(t, 0)
-            if mt:
-                union |= e
-            if e.bit_count() - mt.bit_count() <= 2:
-                return True
-        return union.bit_count() - m <= 4
+    def shortfall(self, cells: bytes) -> int:
+        """:func:`.fill.fill_shortfall` of the state ``cells``."""
+        occ = misplaced = 0
+        mis_by_t: dict[int, int] = {}
+        for i, b in enumerate(cells):
+            if b != _EMPTY_B:
+                bit = 1 << i
+                occ |= bit
+                if not self.admit[b] & bit:
+                    misplaced |= bit
+                    mis_by_t[b] = mis_by_t.get(b, 0) | bit
+        return self.unfillable(occ, misplaced, mis_by_t)
 
     def unfillable(self, occ: int, misplaced: int, mis_by_t: dict[int, int]) -> int:
-        """Number of must-fill goal holes (:mod:`.fill`) that no fill order reaches while the
-        tubes standing right stay put; cached on (tubes standing right, must-fill holes)."""
-        fill = must_fill_mask(self.lay, occ, mis_by_t)
-        if not fill:
-            return 0
-        key = (occ & ~misplaced, fill)
+        """:func:`.fill.fill_shortfall` of a state: goal holes its misplaced tubes lack while
+        the tubes standing right stay put; cached on those tubes and the misplaced counts."""
+        key = (occ & ~misplaced, tuple(sorted((t, mt.bit_count()) for t, mt in mis_by_t.items())))
         n = self._fill_cache.get(key)
         if n is None:
             if len(self._fill_cache) > 200_000:
                 self._fill_cache.clear()
-            n = unfillable_mask(self.lay, key[0], fill).bit_count()
+            n = fill_shortfall(self.lay, occ, mis_by_t)
             self._fill_cache[key] = n
         return n
 
@@ -695,7 +692,8 @@ def _search_fast(
                 raise _EscapeOver
 
         try:
-            entry = min(stuck, key=lambda e: (e[0], len(e[1])))
+            # fewest misplaced, then fewest goal holes walled in (fill.py), then shortest
+            entry = min(stuck, key=lambda e: (e[0], exp.shortfall(e[2]), len(e[1])))
             best = _climb_escaping(start, exp, w, escape_tick, counts, stuck, entry)
         except _EscapeOver:
             best = None
@@ -707,7 +705,7 @@ def _search_fast(
             # complete search from the stuck state nearest to the goal: moves are reversible,
             # so it lies in the start's connected component and exhausting it proves infeasibility
             if stuck:
-                m_stuck, prefix, cells = min(stuck, key=lambda e: (e[0], len(e[1])))
+                m_stuck, prefix, cells = min(stuck, key=lambda e: (e[0], exp.shortfall(e[2]), len(e[1])))
                 suffix = None
                 if m_stuck <= _DIG_MAX:
                     exp.dig = True
