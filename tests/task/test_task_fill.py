@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from tube_common.plan import HoleRef
 from tube_planner_daemon.task import TaskState, TaskStatus, capacity_problem, plan_task
-from tube_planner_daemon.task.fill import must_fill_mask, unfillable_mask
+from tube_planner_daemon.task.fill import fill_shortfall, must_fill_mask, unfillable_mask
 from tests.task.test_task_search import problem, small_problems
 
 
@@ -63,9 +63,25 @@ def test_edge_row_is_fillable_but_a_row_between_full_rows_is_not():
 
 
 def test_slack_means_nothing_must_be_filled():
-    s = TaskState.from_problem(problem(("main", "2../...", "111/...")))
+    s = TaskState.from_problem(problem(("main", ".../1..", "111/...")))
     occ, _, by_type = parts(s)
     assert must_fill_mask(s.layout, occ, by_type) == 0
+    assert fill_shortfall(s.layout, occ, by_type) == 0
+
+
+def test_shortfall_counts_walled_in_holes_of_a_type_with_slack():
+    # two free holes admit the misplaced 1 at (3,4), but tubes standing right wall both in
+    goal = "1111../1111../1111../......"
+    s = TaskState.from_problem(problem(("main", "1111../1.1.../1111../....1.", goal)))
+    occ, mis, by_type = parts(s)
+    assert must_fill_mask(s.layout, occ, by_type) == 0  # two holes for one tube: not tight
+    assert fill_shortfall(s.layout, occ, by_type) == 1
+    assert not _plan_keeping(s, occ & ~mis)
+    # without the tube at (1,2), the hole (1,3) opens sideways
+    s2 = TaskState.from_problem(problem(("main", "1111../1...../1111../....1.", goal)))
+    occ, mis, by_type = parts(s2)
+    assert fill_shortfall(s2.layout, occ, by_type) == 0
+    assert _plan_keeping(s2, occ & ~mis)
 
 
 def _plan_keeping(state: TaskState, fixed: int, limit: int = 60_000) -> bool:
@@ -108,15 +124,19 @@ def tight_problems(draw):
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(st.one_of(small_problems(max_rows=3, max_cols=4), tight_problems()))
 def test_unfillable_holes_force_a_right_tube_to_move(p):
-    """Soundness: whenever must-fill holes are left unfillable, no plan leaves every tube
-    that stands right where it is (breadth-first search over the moves of the others)."""
+    """Soundness: whenever must-fill holes are left unfillable or a type lacks live goal
+    holes (a positive fill shortfall), no plan leaves every tube that stands right where it
+    is (breadth-first search over the moves of the others)."""
     s = TaskState.from_problem(p)
     if capacity_problem(s):
         return
     occ, mis, by_type = parts(s)
     fill = must_fill_mask(s.layout, occ, by_type)
     assert fill & occ & ~mis == 0  # never a hole whose tube stands right
-    if unfillable_mask(s.layout, occ & ~mis, fill):
+    short = fill_shortfall(s.layout, occ, by_type)
+    if fill:
+        assert short >= unfillable_mask(s.layout, occ & ~mis, fill).bit_count()
+    if short:
         assert not _plan_keeping(s, occ & ~mis)
 
 
