@@ -30,6 +30,7 @@ allowed (root or CAP_SYS_NICE).
 
     .venv/bin/python bench/executive.py [--seconds 60] [--world pybullet|kinematic] [--compare]
     .venv/bin/python bench/executive.py --gil [--seconds 10]   # what the GIL does to a loop thread
+    .venv/bin/python bench/executive.py --spin compare [--seconds 40]   # the loop's busy wait, off / on
 """
 
 from __future__ import annotations
@@ -428,7 +429,8 @@ def main(argv=None) -> int:
     ap.add_argument("--large", action="store_true",
                     help="larger random moves (joint 1 up to 0.7 rad, wrist joints +-0.5 rad) instead of 0.5 / 0.4")
     ap.add_argument("--gil", action="store_true", help="only the GIL probe table (a SCHED_FIFO thread's wake-up delay)")
-    ap.add_argument("--spin", choices=("compare",), help="compare the loop process with and without its busy wait (idle only)")
+    ap.add_argument("--spin", choices=("compare",),
+                    help="only the loop process idle, twice without and twice with a 0.5 ms busy wait")
     args = ap.parse_args(argv)
     if args.seconds <= 0:
         print("executive bench: --seconds must be positive", file=sys.stderr)
