@@ -15,7 +15,7 @@ Prints one table row per case:
   after a late tick of its own (the executive had no time to answer);
 * timing: time-parameterisation before each move starts, p50 / max [ms] (straight moves:
   ruckig along the segment); TOPP-RA: the same paths through TOPP-RA, run by the bench after
-  each move for the reference optimum, p50 / max [ms]; ruckig: one stop update p50 / p99 [us];
+  the run for the reference optimum, p50 / max [ms]; ruckig: one stop update p50 / p99 [us];
 * executed / optimum: wall time of each move (time-parameterisation, hand-over, streaming,
   settling within 0.005 rad) over TOPP-RA's time-optimal (jerk-unlimited) duration of the
   same path, mean / max; streamed / optimum: the jerk-limited reference alone (for a straight
@@ -261,17 +261,7 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
             out = ex.move_to(arm, goal, name="bench")
             r = results[arm]
             if out.success:
-                rec = out.steps[0]
-                # the reference: TOPP-RA on the same path, after the move (off the measured time)
-                opt = time_parameterize(np.array([start, goal]), limits[arm], velocity_scale=cfg.timing.velocity_scale,
-                                        acceleration_scale=cfg.timing.acceleration_scale, jerk_limited=False)
-                optimal = opt.trajectory.duration_s
-                r["ratios"].append(rec.duration_s / optimal)
-                r.setdefault("streamed", []).append(rec.streamed_s / optimal)
-                r.setdefault("optimal", []).append(optimal)
-                r.setdefault("optimum_gap", []).append(abs(rec.optimal_s / optimal - 1.0))
-                r.setdefault("timing", []).append(rec.timing_s)
-                r["toppra"].append(opt.compute_time_s)
+                r.setdefault("done", []).append((start, goal, out.steps[0]))  # judged after the run
                 r["moves"] += 1
             else:
                 r["faults"].append(out.fault.name.value if out.fault else "failed")
@@ -284,6 +274,18 @@ def executive_main(conn, ports: dict, seconds: float, switch_interval_s: float, 
         t.start()
     for t in movers:
         t.join()
+    # the reference of every move: TOPP-RA on the same path, after the run (no load on the movers)
+    for arm, r in results.items():
+        for start, goal, rec in r.pop("done", []):
+            opt = time_parameterize(np.array([start, goal]), limits[arm], velocity_scale=cfg.timing.velocity_scale,
+                                    acceleration_scale=cfg.timing.acceleration_scale, jerk_limited=False)
+            optimal = opt.trajectory.duration_s
+            r["ratios"].append(rec.duration_s / optimal)
+            r.setdefault("streamed", []).append(rec.streamed_s / optimal)
+            r.setdefault("optimal", []).append(optimal)
+            r.setdefault("optimum_gap", []).append(abs(rec.optimal_s / optimal - 1.0))
+            r.setdefault("timing", []).append(rec.timing_s)
+            r["toppra"].append(opt.compute_time_s)
     conn.send("moved")  # the driver stops the robot first, then lets us close
     conn.recv()
     stop.set()
