@@ -7,10 +7,20 @@ at random; and two-rack separations (a 5x10 source rack whose goal keeps type 1,
 time, median ``n_moves / lower_bound``, optimal % (proved), and the failures; "solved % of
 the rest" counts only the instances not proved infeasible (feasible or unknown).
 
+Re-planning with a weight map (``--replan N``): N scenes like the combined planner's benchmark
+(one 5x10 rack, 10-25 tubes of three types with heights 100 / 75 / 90 mm, goal ``111.222.33``
+per row) and the combined planner's loop: plan, walk the plan, and where a synthetic gripper
+check fails record the failure (``pick`` or ``place``) and re-plan from the present state, up
+to 40 plans per scene. The check is a stand-in for grasp reasoning, wider than the weight
+map's 3x3 patterns like the real gripper: a pick or place fails when a tube 20 mm or more
+taller stands within one row and two columns. Per number of records: calls, median / p95 /
+max time, timeouts, and proposed moves that a record forbids (must be 0).
+
 Usage:
     .venv/bin/python bench/task_planner.py            # full run (about 10 minutes)
     .venv/bin/python bench/task_planner.py --quick    # fewer instances per size
     .venv/bin/python bench/task_planner.py --optimal --sizes 6,10 --per-size 8
+    .venv/bin/python bench/task_planner.py --replan 24   # re-planning with records only
 """
 
 from __future__ import annotations
@@ -24,7 +34,7 @@ import sys
 import time
 
 from tube_common.problem import Problem, RackProblem
-from tube_planner_daemon.task import TaskStatus, plan_task
+from tube_planner_daemon.task import TaskMove, TaskState, TaskStatus, WeightMap, plan_task
 
 ROWS, COLS = 5, 10
 SHAPES = ("columns", "alternating", "rows", "mixed")
@@ -151,6 +161,102 @@ def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: b
     return lines
 
 
+HEIGHT_MM = {"1": 100, "2": 75, "3": 90}  #: --replan: tube heights of the three types
+REPLAN_GOAL = ("111.222.33",) * 5
+
+
+def replan_scene(rng: random.Random) -> TaskState:
+    """--replan: 10-25 tubes of three types (within the goal's 15 / 15 / 10 holes) at random holes."""
+    n = rng.randint(10, 25)
+    cap, counts = [15, 15, 10], [0, 0, 0]
+    for _ in range(n):
+        t = rng.choice([t for t in range(3) if counts[t] < cap[t]])
+        counts[t] += 1
+    chars = [str(t + 1) for t in range(3) for _ in range(counts[t])]
+    cells = ["."] * (ROWS * COLS)
+    for i, ch in zip(rng.sample(range(ROWS * COLS), n), chars):
+        cells[i] = ch
+    state = tuple("".join(cells[r * COLS : (r + 1) * COLS]) for r in range(ROWS))
+    return TaskState.from_problem(Problem(racks=(RackProblem("main", "rack_5x10", state, REPLAN_GOAL),)))
+
+
+def _gripper_blocked(rows: tuple[str, ...], r: int, c: int, tube: str) -> bool:
+    for dr in (-1, 0, 1):
+        for dc in (-2, -1, 0, 1, 2):
+            rr, cc = r + dr, c + dc
+            if (dr or dc) and 0 <= rr < ROWS and 0 <= cc < COLS:
+                other = rows[rr][cc]
+                if other != "." and HEIGHT_MM[other] - HEIGHT_MM[tube] >= 20:
+                    return True
+    return False
+
+
+def gripper_check(state: TaskState, move: TaskMove) -> str:
+    """--replan: the failed stage of ``move`` (``pick`` / ``place``) or '' if it passes."""
+    if _gripper_blocked(state.to_rows()["main"], move.src.row, move.src.col, move.tube_type):
+        return "pick"
+    if _gripper_blocked(state.apply(move).to_rows()["main"], move.dst.row, move.dst.col, move.tube_type):
+        return "place"
+    return ""
+
+
+def replanning(n_scenes: int, seed: int, timeout_s: float, max_plans: int = 40) -> list[str]:
+    """Run the --replan benchmark; return the markdown table lines."""
+    calls: list[tuple[int, float, TaskStatus]] = []
+    forbidden = 0
+    outcomes = {"arranged": 0, "plan bound": 0, "task planner timeout": 0, "task planner infeasible": 0}
+    for k in range(n_scenes):
+        rng = random.Random(f"{seed}-replan-{k}")
+        state = replan_scene(rng)
+        wm = WeightMap()
+        tried: dict[tuple[TaskState, TaskMove], int] = {}
+        outcome = "plan bound"
+        for _ in range(max_plans):
+            t0 = time.perf_counter()
+            res = plan_task(state, weight_map=wm, timeout_s=timeout_s)
+            calls.append((len(wm), time.perf_counter() - t0, res.status))
+            if not res.solved:
+                outcome = f"task planner {res.status.value}"
+                break
+            cur = state
+            for m in res.moves:
+                forbidden += not wm.allows(cur, m)
+                cur = cur.apply(m)
+            failed = False
+            for m in res.moves:
+                n = tried.get((state, m), 0)
+                # as the combined planner: a move that failed in this state before widens its record
+                stage = ("place" if n == 1 else "pick") if n else gripper_check(state, m)
+                if stage:
+                    wm.record_move_failure(state, m, stage)
+                    tried[(state, m)] = n + 1
+                    failed = True
+                    break
+                state = state.apply(m)
+            if not failed:
+                outcome = "arranged"
+                break
+        outcomes[outcome] = outcomes.get(outcome, 0) + 1
+    lines = [
+        "| weight-map records | calls | median time [s] | p95 time [s] | max time [s] | timeout | infeasible |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for lo, hi in ((0, 0), (1, 9), (10, 19), (20, 39), (40, 10**9)):
+        sel = [c for c in calls if lo <= c[0] <= hi]
+        if not sel:
+            continue
+        times = [c[1] for c in sel]
+        label = f"{lo}" if lo == hi else (f"{lo}-{hi}" if hi < 10**9 else f">= {lo}")
+        lines.append(
+            f"| {label} | {len(sel)} | {statistics.median(times):.3f} | {_pct(times, 0.95):.3f} | {max(times):.3f} "
+            f"| {sum(c[2] is TaskStatus.TIMEOUT for c in sel)} | {sum(c[2] is TaskStatus.INFEASIBLE for c in sel)} |"
+        )
+    lines.append("")
+    lines.append(f"scenes: {n_scenes}; " + ", ".join(f"{k} {v}" for k, v in outcomes.items())
+                 + f"; recorded moves proposed in all calls: {forbidden}")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="6 instances per size instead of 12")
@@ -160,7 +266,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=10.0, help="per-instance budget [s]")
     ap.add_argument("--optimal", action="store_true", help="benchmark the --optimal mode")
     ap.add_argument("--kinds", default="single,separation", help="single and/or separation")
+    ap.add_argument("--replan", type=int, default=0, metavar="N",
+                    help="only the re-planning benchmark with weight-map records, on N scenes")
     args = ap.parse_args(argv)
+    if args.replan:
+        t0 = time.perf_counter()
+        load0 = os.getloadavg()[0]
+        lines = replanning(args.replan, args.seed, args.timeout)
+        print(f"task planner re-planning benchmark: seed {args.seed}, timeout {args.timeout:g} s per call, "
+              f"python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+              f"total {time.perf_counter() - t0:.0f} s, {os.cpu_count()} cpus, load average {load0:.1f} at start "
+              f"and {os.getloadavg()[0]:.1f} at the end\n")
+        print("\n".join(lines))
+        return 0
     per_size = args.per_size or (6 if args.quick else 12)
     sizes = [int(s) for s in args.sizes.split(",") if s]
     kinds = [k for k in args.kinds.split(",") if k]
