@@ -351,7 +351,10 @@ def _search(
 
 
 _DIG_MAX = 4  #: fallback from a stuck state with at most this many misplaced tubes digs them out
-_UNFILLABLE = 2  #: guide: cost per must-fill goal hole that no fill order reaches (fill.py)
+#: guide of the deep climb (and, with weight-map records, of the escapes and the fallback):
+#: cost per goal hole the misplaced tubes lack (fill.py). Without records the escapes do
+#: without it: at 35 tubes they were 2-4 times slower with it, solving the same instances.
+_UNFILLABLE = 2
 _BURIED = 1  #: guide: extra cost of a misplaced tube that single moves of pickable tubes cannot free
 
 
@@ -608,8 +611,11 @@ def _search_fast(
 
     Stage 1 (:func:`_hill_climb`, then up to :data:`_RESTARTS` seeded, randomised restarts
     within a budget): the shortest plan found, detours removed by :func:`_shorten`.
-    Stage 2, only if every climb got stuck: :func:`_climb_escaping` from the stuck state
-    with the fewest misplaced tubes, within :data:`_ESCAPE_SHARE` of the time budget.
+    Stage 2, only if every climb got stuck: one more deterministic climb whose guide counts
+    the goal holes the misplaced tubes lack (:func:`.fill.fill_shortfall`) and which digs up
+    to :data:`_DEEP_DEPTH` moves deep on plateaus; if that gets stuck too,
+    :func:`_climb_escaping` from the stuck state with the fewest misplaced tubes (then the
+    smallest shortfall), within :data:`_ESCAPE_SHARE` of the time budget.
     Stage 3, only if that fails too: a weighted best-first search (priority
     ``g + w * guide``) from the stuck state with the fewest misplaced tubes (digging first
     when at most :data:`_DIG_MAX` remain); it is complete, so exhausting it proves
@@ -681,6 +687,7 @@ def _search_fast(
             best = _hill_climb(start, exp, tick, counts, stuck=stuck, deep=True)
         except _Budget:
             return budget_result()
+        exp.fill_weight = _UNFILLABLE if exp.use_wm else 0
     if best is None and stuck:
         # still stuck: from the stuck state nearest to the goal, escape
         # with bounded searches and climb on, within a share of the time budget
@@ -790,7 +797,7 @@ def _climb_escaping(  # type: ignore[no-untyped-def]
         if m == 0:
             return plan
         more: list[tuple[int, list[tuple[int, int]], bytes]] = []
-        rest = _hill_climb(here, exp, tick, counts, stuck=more)
+        rest = _hill_climb(here, exp, tick, counts, stuck=more, deep=False)
         if rest is not None:
             return plan + rest
         m, prefix, cells = more[-1]
