@@ -27,6 +27,8 @@ from tube_common.config import TubeType
 from tube_common.errors import StateError
 from tube_common.plan import Arm, GraspSpec, GripperStep, HoleRef, JointPathStep, MovePlan, Step, move_plan_to_dict
 from tube_planner_daemon.exploration import ExplorationRecord
+from tube_planner_daemon.footprint import (FootprintFilter, FootprintWeightMap, GripperFootprint, footprint_for,
+                                           packing_limit)
 from tube_planner_daemon.grasp_reasoning import ConfigPair, GraspReasoning, grip_width_m, reason_grasps
 from tube_planner_daemon.grasps import GraspCandidate, T_tube_tcp, load_grasp_table
 from tube_planner_daemon.kinematics import ArmKinematics, load_arm_kinematics
@@ -154,6 +156,13 @@ class CombinedPlanner:
         self.rng = np.random.default_rng(self.cfg.effort.seed)
         self.motion = ArmMotion(self.world, self.kin, self.cfg, seed=self.cfg.effort.seed)
         self.ready = {arm: self._ready_seed(arm, racks) for arm in Arm}
+        # The gripper's footprint per rack (a cheap, exact test of the gripper against the
+        # neighbouring tubes, applied to each logical move before grasp reasoning).
+        self.footprints: dict[str, GripperFootprint] = {}
+        if self.cfg.effort.footprint_filter:
+            for r in racks:
+                self.footprints[r.name] = footprint_for(self.cell.urdf_path, r.rack_type, self.tube_types, self.grasps,
+                                                        self.world.tolerance_m)
 
     def close(self) -> None:
         """Release the planning world."""
@@ -370,6 +379,23 @@ class CombinedPlanner:
             return None, res.reason
         return JointPathStep("home", arm, res.waypoints_rad), ""
 
+    @staticmethod
+    def _footprint_failure(filt: FootprintFilter, state: TaskState, move: TaskMove) -> tuple[str, str] | None:
+        """(stage, reason) when the gripper's footprint rules the move out, else None."""
+        lay = state.layout
+        s, d = lay.index(move.src), lay.index(move.dst)
+        cells = state.cells
+        if not filt.pick_ok(cells, s):
+            names = ", ".join(str(lay.holes[j]) for j in filt.blockers(cells, s)[:3])
+            return "pick", f"footprint: every grasp at the pick is blocked by neighbours ({names})"
+        if filt.move_ok(cells, s, d):
+            return None
+        after = bytearray(cells)
+        after[s] = ord(".")
+        if filt.free(bytes(after), d, cells[s]) == 0:
+            return "place", "footprint: every grasp at the place is blocked by neighbours"
+        return "pair", "footprint: no grasp ring is free at both the pick and the place"
+
     # ------------------------------------------------------------------ clearing moves
     _TUBE_AT = re.compile(r"tube at ([a-z0-9_]+)\[(\d+),(\d+)\]")
 
@@ -384,8 +410,9 @@ class CombinedPlanner:
                         counts[h] = counts.get(h, 0) + 1
         return sorted(counts, key=lambda h: (-counts[h], h))
 
-    def clearing_move(self, state: TaskState, out: MoveOutcome, move: TaskMove, q: Mapping[Arm, Sequence[float]],
-                      arm_policy: str, max_tries: int = 4) -> tuple[TaskMove, MoveOutcome] | None:
+    def clearing_move(self, state: TaskState, out: MoveOutcome | None, move: TaskMove, q: Mapping[Arm, Sequence[float]],
+                      arm_policy: str, max_tries: int = 4, *, filt: FootprintFilter | None = None
+                      ) -> tuple[TaskMove, MoveOutcome] | None:
         """After a failed pick, move one of the tubes that blocked the gripper out of the way.
 
         The task planner's weight map keys failures by the 3x3 pattern around a hole, but the
@@ -393,11 +420,21 @@ class CombinedPlanner:
         moved, with grasp reasoning and motion planning as usual, to an empty hole that admits it
         (its goal region first, the farthest from the blocked tube otherwise); the task is then
         re-planned from the new state. Returns (logical move, outcome) or None.
+
+        With a footprint filter, the blockers are the neighbours the footprint names (``out`` may
+        be None), and a clearing move must pass the footprint test and leave the blocked tube
+        with one more free grasp at least.
         """
         lay = state.layout
         src_xy = self.world.hole_pose(move.src)[:2, 3]
         tries = 0
-        for blocker in self._blockers(out, move)[:3]:
+        s = lay.index(move.src)
+        if filt is not None:
+            blockers = [lay.holes[j] for j in filt.blockers(state.cells, s)]
+            before = bin(max(filt.free(state.cells, s, state.cells[s]), 0)).count("1")
+        else:
+            blockers = self._blockers(out, move) if out is not None else []
+        for blocker in blockers[:3]:
             ch = state.tube_at(blocker)
             if ch is None:
                 continue
@@ -410,6 +447,13 @@ class CombinedPlanner:
                 cand = TaskMove(ch, blocker, dst)
                 if float(np.linalg.norm(self.world.hole_pose(dst)[:2, 3] - src_xy)) < 0.045 or not is_legal(state, cand):
                     continue
+                if filt is not None:
+                    b, d = lay.index(blocker), lay.index(dst)
+                    if not filt.move_ok(state.cells, b, d):
+                        continue
+                    after = state.apply(cand).cells
+                    if bin(max(filt.free(after, s, after[s]), 0)).count("1") <= before:
+                        continue
                 tries += 1
                 res = self.plan_move(state, cand, q, arm_policy)
                 if res.plan is not None:
@@ -464,11 +508,40 @@ class CombinedPlanner:
         remaining: tuple[TaskMove, ...] = ()
         failed: dict[tuple[TaskState, TaskMove], int] = {}
 
+        filt = FootprintFilter(state.layout, self.footprints) if self.footprints else None
+
+        def take_clearing(j: int, move: TaskMove, cmove: TaskMove, cout: MoveOutcome):
+            """Record and keep a clearing move; returns the new (state, q)."""
+            reasonings.extend((cmove, r) for r in cout.reasonings)
+            gr_times.append(cout.gr_time_s)
+            mp_times.append(cout.mp_time_s)
+            record.step("GR", j + 1, "success", cout.gr_time_s, _move_text(cmove),
+                        arms=[r.summary() for r in cout.reasonings], clearing_for=_move_text(move))
+            record.step("MP", j + 1, "success", cout.mp_time_s, _move_text(cmove),
+                        arm=cout.plan.arm.value, reason="", clearing_for=_move_text(move))
+            info = dict(cout.plan.info)
+            info["exploration"] = [f"GR{record.n_task_plans}.{j + 1}", f"MP{record.n_task_plans}.{j + 1}"]
+            info["clearing_for"] = _move_text(move)
+            plan = replace(cout.plan, info=info)
+            moves.append(plan)
+            if on_move is not None:
+                on_move(plan)
+            return state.apply(cmove), {a: tuple(cout.q_after[a]) for a in Arm}
+
         def result(status: str, reason: str) -> CombinedResult:
             return CombinedResult(status, reason, tuple(moves), remaining, state, dict(q), record.to_dict(),
                                   wm.to_dict(), lower_bound, expanded, time.perf_counter() - t0,
                                   tuple(gr_times), tuple(mp_times), tuple(reasonings))
 
+        if filt is not None:
+            limit = packing_limit(filt, state)
+            if limit is not None:
+                ch, n, holes, most = limit
+                name = self.tube_types[ch].name if ch in self.tube_types else ch
+                return result("infeasible",
+                              f"the gripper cannot arrange {n} tubes of type {ch} ({name}) in the {holes} holes its "
+                              f"goal admits: at most {most} can be put in, any further one would stand between "
+                              f"neighbours that block every grasp")
         while True:
             elapsed = time.perf_counter() - t0
             if elapsed > eff.total_timeout_s:
@@ -476,10 +549,23 @@ class CombinedPlanner:
                               + (f"; last failure: {last_failure}" if last_failure else ""))
             if record.n_task_plans >= eff.max_task_plans:
                 return result("failed", f"gave up after {eff.max_task_plans} task plans; last failure: {last_failure}")
-            tp = plan_task(state, weight_map=wm, timeout_s=min(eff.task_timeout_s, max(0.05, eff.total_timeout_s - elapsed)))
-            expanded += tp.expanded
-            record.task_plan(tp.status.value, tp.time_s, n_moves=tp.n_moves, expanded=tp.expanded, reason=tp.reason,
-                             weight_map_records=len(wm))
+            tp = None
+            if self.footprints:
+                # First with the gripper's footprint as a filter; the plain filters when that fails.
+                tp = plan_task(state, weight_map=FootprintWeightMap(self.footprints, wm),
+                               timeout_s=min(eff.footprint_task_timeout_s, max(0.05, eff.total_timeout_s - elapsed)))
+                expanded += tp.expanded
+                record.task_plan(tp.status.value, tp.time_s, n_moves=tp.n_moves, expanded=tp.expanded,
+                                 reason=tp.reason, weight_map_records=len(wm), footprint=True)
+                if not tp.solved:
+                    tp = None
+                    elapsed = time.perf_counter() - t0
+            if tp is None:
+                tp = plan_task(state, weight_map=wm,
+                               timeout_s=min(eff.task_timeout_s, max(0.05, eff.total_timeout_s - elapsed)))
+                expanded += tp.expanded
+                record.task_plan(tp.status.value, tp.time_s, n_moves=tp.n_moves, expanded=tp.expanded,
+                                 reason=tp.reason, weight_map_records=len(wm))
             if not tp.solved:
                 why = tp.reason or tp.status.value
                 if last_failure:
@@ -509,6 +595,22 @@ class CombinedPlanner:
                     last_failure = f"{_move_text(move)}: {why}"
                     replan = True
                     break
+                if filt is not None:
+                    blocked = self._footprint_failure(filt, state, move)
+                    if blocked:
+                        stage, why = blocked
+                        wm.record_move_failure(state, move, stage)
+                        failed[(state, move)] = 1
+                        record.step("GR", j, "failed", 0.0, _move_text(move), arms=[], reason=why, stage=stage)
+                        last_failure = f"{_move_text(move)}: {why}"
+                        replan = True
+                        if stage == "pick" and eff.clearing_moves:
+                            cleared = self.clearing_move(state, None, move, q, arm_policy, filt=filt)
+                            if cleared is not None:
+                                state, q = take_clearing(j, move, *cleared)
+                                if max_moves is not None and len(moves) >= max_moves:
+                                    return result("solved", f"incremental: {len(moves)} move(s) planned (a clearing move)")
+                        break
                 out = self.plan_move(state, move, q, arm_policy)
                 reasonings.extend((move, r) for r in out.reasonings)
                 gr_times.append(out.gr_time_s)
@@ -525,26 +627,12 @@ class CombinedPlanner:
                     failed[(state, move)] = 1
                     last_failure = f"{_move_text(move)}: {out.reason}"
                     replan = True
-                    if out.stage == "pick" and self.cfg.effort.clearing_moves:
-                        cleared = self.clearing_move(state, out, move, q, arm_policy)
+                    if out.stage == "pick" and eff.clearing_moves:
+                        cleared = self.clearing_move(state, out, move, q, arm_policy, filt=filt)
+                        if cleared is None and filt is not None:
+                            cleared = self.clearing_move(state, out, move, q, arm_policy)
                         if cleared is not None:
-                            cmove, cout = cleared
-                            reasonings.extend((cmove, r) for r in cout.reasonings)
-                            gr_times.append(cout.gr_time_s)
-                            mp_times.append(cout.mp_time_s)
-                            record.step("GR", j + 1, "success", cout.gr_time_s, _move_text(cmove),
-                                        arms=[r.summary() for r in cout.reasonings], clearing_for=_move_text(move))
-                            record.step("MP", j + 1, "success", cout.mp_time_s, _move_text(cmove),
-                                        arm=cout.plan.arm.value, reason="", clearing_for=_move_text(move))
-                            info = dict(cout.plan.info)
-                            info["exploration"] = [f"GR{record.n_task_plans}.{j + 1}", f"MP{record.n_task_plans}.{j + 1}"]
-                            info["clearing_for"] = _move_text(move)
-                            plan = replace(cout.plan, info=info)
-                            moves.append(plan)
-                            if on_move is not None:
-                                on_move(plan)
-                            state = state.apply(cmove)
-                            q = {a: tuple(cout.q_after[a]) for a in Arm}
+                            state, q = take_clearing(j, move, *cleared)
                             if max_moves is not None and len(moves) >= max_moves:
                                 return result("solved", f"incremental: {len(moves)} move(s) planned (a clearing move)")
                     break

@@ -74,6 +74,8 @@ class EffortConfig:
     total_timeout_s: float  # [s]
     seed: int
     clearing_moves: bool
+    footprint_filter: bool
+    footprint_task_timeout_s: float  # [s]
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,9 @@ def parse_planner_config(raw: Any) -> PlannerConfig:
             total_timeout_s=require_number(e, "total_timeout_s", "planner.effort", minimum=0.1, maximum=36000.0),
             seed=int(require_number(e, "seed", "planner.effort", minimum=0, maximum=2**31 - 1, integer=True)),
             clearing_moves=_flag(e, "clearing_moves", "planner.effort"),
+            footprint_filter=_flag(e, "footprint_filter", "planner.effort"),
+            footprint_task_timeout_s=require_number(e, "footprint_task_timeout_s", "planner.effort", minimum=0.01,
+                                                    maximum=3600.0),
         ),
     )
 

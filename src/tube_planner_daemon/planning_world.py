@@ -38,6 +38,7 @@ __all__ = [
     "PlanningWorld",
     "load_cell_config",
     "rack_placements_from_problem",
+    "rack_boxes",
 ]
 
 _GROUP_ENV = 1
@@ -171,6 +172,34 @@ def rack_placements_from_problem(problem: Any) -> tuple[RackPlacement, ...]:
     return tuple(out)
 
 
+
+def rack_boxes(rt: RackType) -> list[tuple[list[float], list[float]]]:
+    """A rack as boxes in its own frame: (half extents, centre) [m] of the floor and every wall."""
+    half_x, half_y = rt.size_x_m / 2, rt.size_y_m / 2
+    wall_h = rt.height_m - rt.base_m
+    boxes: list[tuple[list[float], list[float]]] = [([half_x, half_y, rt.base_m / 2], [0.0, 0.0, rt.base_m / 2])]
+    zc = rt.base_m + wall_h / 2
+    inner_y = rt.rows * rt.pitch_y_m / 2
+    for k in range(rt.rows + 1):  # walls parallel to x, between rows
+        y = inner_y - k * rt.pitch_y_m
+        if k in (0, rt.rows):
+            thick = rt.wall_m / 2 + rt.border_m + rt.wall_m / 2
+            y = math.copysign(half_y - thick / 2, y)
+        else:
+            thick = rt.wall_m
+        boxes.append(([half_x, thick / 2, wall_h / 2], [0.0, y, zc]))
+    inner_x = rt.cols * rt.pitch_x_m / 2
+    for k in range(rt.cols + 1):  # walls parallel to y, between columns
+        x = -inner_x + k * rt.pitch_x_m
+        if k in (0, rt.cols):
+            thick = rt.wall_m / 2 + rt.border_m + rt.wall_m / 2
+            x = math.copysign(half_x - thick / 2, x)
+        else:
+            thick = rt.wall_m
+        boxes.append(([thick / 2, half_y, wall_h / 2], [x, 0.0, zc]))
+    return boxes
+
+
 @dataclass(frozen=True)
 class Contact:
     """One contact found by a collision check: what touched what, and how deep [m]."""
@@ -260,29 +289,7 @@ class PlanningWorld:
 
     def _add_rack(self, rack: RackPlacement) -> int:
         pb, c = self._pb, self._cid
-        rt = rack.rack_type
-        half_x, half_y = rt.size_x_m / 2, rt.size_y_m / 2
-        wall_h = rt.height_m - rt.base_m
-        boxes: list[tuple[list[float], list[float]]] = [([half_x, half_y, rt.base_m / 2], [0.0, 0.0, rt.base_m / 2])]
-        zc = rt.base_m + wall_h / 2
-        inner_y = rt.rows * rt.pitch_y_m / 2
-        for k in range(rt.rows + 1):  # walls parallel to x, between rows
-            y = inner_y - k * rt.pitch_y_m
-            if k in (0, rt.rows):
-                thick = rt.wall_m / 2 + rt.border_m + rt.wall_m / 2
-                y = math.copysign(half_y - thick / 2, y)
-            else:
-                thick = rt.wall_m
-            boxes.append(([half_x, thick / 2, wall_h / 2], [0.0, y, zc]))
-        inner_x = rt.cols * rt.pitch_x_m / 2
-        for k in range(rt.cols + 1):  # walls parallel to y, between columns
-            x = -inner_x + k * rt.pitch_x_m
-            if k in (0, rt.cols):
-                thick = rt.wall_m / 2 + rt.border_m + rt.wall_m / 2
-                x = math.copysign(half_x - thick / 2, x)
-            else:
-                thick = rt.wall_m
-            boxes.append(([thick / 2, half_y, wall_h / 2], [x, 0.0, zc]))
+        boxes = rack_boxes(rack.rack_type)
         shape = pb.createCollisionShapeArray(
             shapeTypes=[pb.GEOM_BOX] * len(boxes),
             halfExtents=[b[0] for b in boxes],

@@ -168,13 +168,32 @@ def test_single_arm_policy_uses_only_that_arm(default_planned):
         assert all(s.arm is arm for m in result.moves for s in m.steps if isinstance(s, JointPathStep) and s.name != "home")
 
 
-def test_a_tube_boxed_in_by_tall_caps_is_freed_by_clearing_moves(default_planned):
-    """A short tube with tall tubes two holes away on four sides: the gripper's body hits their caps,
-    so its pick fails; the planner moves a blocker away (a clearing move) and re-plans."""
+BOXED_IN = {"main": ("....1.....\n..........\n..1.2.1...\n..........\n....1.....",
+                     "1...1....1\n..........\n..1...1...\n..........\n1...1....2")}
+
+
+def test_a_tube_boxed_in_by_tall_caps_is_planned_around_with_the_footprint(default_planned):
+    """A short tube with tall tubes two holes away on four sides: the gripper's body would hit their
+    caps. With the footprint filter the task planner moves the tall tubes first: no failed GR."""
     planner, _, _ = default_planned
-    state = state_of({"main": ("....1.....\n..........\n..1.2.1...\n..........\n....1.....",
-                               "1...1....1\n..........\n..1...1...\n..........\n1...1....2")})
+    state = state_of(BOXED_IN)
     result = planner.plan(state)
+    assert result.status == "solved", result.reason
+    attempts = result.exploration["attempts"]
+    assert all(a["outcome"] in ("success", "solved") for a in attempts), attempts
+    assert attempts[0]["detail"]["footprint"] is True
+    sources = [str(m.from_hole) for m in result.moves]
+    red = sources.index("main[2,4]")
+    assert {"main[0,4]", "main[4,4]"} <= set(sources[:red]), sources
+
+
+def test_a_tube_boxed_in_by_tall_caps_is_freed_by_clearing_moves(cell, cfg, tube_types):
+    """Without the footprint filter: its pick fails in grasp reasoning; the planner moves a blocker
+    away (a clearing move) and re-plans."""
+    plain = dataclasses.replace(cfg, effort=dataclasses.replace(cfg.effort, footprint_filter=False))
+    state = state_of(BOXED_IN)
+    with CombinedPlanner([rack_at("main", 0.40)], tube_types, cell, plain) as planner:
+        result = planner.plan(state)
     assert result.status == "solved", result.reason
     attempts = result.exploration["attempts"]
     assert attempts[1]["id"] == "GR1.0" and attempts[1]["outcome"] == "failed"
