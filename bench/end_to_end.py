@@ -63,7 +63,7 @@ def make_scene(seed: int, n_tubes: int) -> str:
     }, sort_keys=False)
 
 
-def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = None) -> dict:
+def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = None, arm_policy: str = "both") -> dict:
     work.mkdir(parents=True, exist_ok=True)
     scene = work / "scene.yaml"
     scene.write_text(scene_text)
@@ -76,7 +76,7 @@ def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = N
             if not inj.get("ok"):
                 raise RuntimeError(f"inject_fault refused: {inj.get('message')}")
         t0 = time.monotonic()
-        res = cell.rosservice("/tube_exec/arrange", "{goal_pattern: default}")
+        res = cell.rosservice("/tube_exec/arrange", f"{{goal_pattern: default, arm_policy: {arm_policy}}}")
         out["wall_s"] = time.monotonic() - t0
         truth = cell.ground_truth()
         jobs = [json.loads(line) for line in cell.tube_log.read_text().splitlines() if '"record": "job"' in line]
@@ -84,7 +84,9 @@ def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = N
     out.update(success=bool(res["success"]), message=res["message"], n_moves=int(res["n_moves"]),
                n_replans=int(res["n_replans"]), faults=list(res["faults"] or []),
                arranged=goal_met_rows(rows_of(rack["state"]), GOAL) and not truth.get("loose_tubes"),
-               accounted=tubes_accounted(truth), planning_s=jobs[-1].get("planning_s", 0.0) if jobs else 0.0)
+               accounted=tubes_accounted(truth), planning_s=jobs[-1].get("planning_s", 0.0) if jobs else 0.0,
+               recognising_s=jobs[-1].get("recognising_s", 0.0) if jobs else 0.0,
+               executing_s=jobs[-1].get("executing_s", 0.0) if jobs else 0.0)
     return out
 
 
@@ -101,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fault-tubes", type=int, default=6, help="tubes in each fault-matrix scene")
     ap.add_argument("--kinds", default=",".join(FAULT_KINDS))
     ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--arm-policy", default="both", choices=("both", "left", "right"),
+                    help="arm policy of the fault-free scenes (the issue's throughput target is for one arm)")
     args = ap.parse_args(argv)
     kinds = [k for k in args.kinds.split(",") if k]
     root = Path(tempfile.mkdtemp(prefix="bench_e2e_"))
@@ -109,17 +113,18 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for i in range(args.scenes):
         n = int(np.linspace(args.min_tubes, args.max_tubes, max(args.scenes, 2))[i]) if args.scenes > 1 else args.min_tubes
-        r = run_once(make_scene(args.seed + i, n), root / f"scene{i}")
+        r = run_once(make_scene(args.seed + i, n), root / f"scene{i}", arm_policy=args.arm_policy)
         rows.append(r)
         print(f"  scene {i}: {n} tubes: {'ok' if r['arranged'] else 'FAILED'} {r['n_moves']} moves, "
-              f"{r['n_replans']} re-plans, {r['wall_s']:.0f} s: {r['message'][:120]}", flush=True)
+              f"{r['n_replans']} re-plans, {r['wall_s']:.0f} s (recognising {r['recognising_s']:.0f} s, planning "
+              f"{r['planning_s']:.0f} s, executing {r['executing_s']:.0f} s): {r['message'][:120]}", flush=True)
     if rows:
         ok = [r for r in rows if r["arranged"]]
         tph = [3600.0 * r["n_moves"] / r["wall_s"] for r in ok if r["n_moves"]]
         share = [r["planning_s"] / r["wall_s"] for r in ok]
-        print("\n| scenes | tubes | arranged (ground truth) | moves median | re-plans median | tubes/hour median | planning share median |")
-        print("|---|---|---|---|---|---|---|")
-        print(f"| {len(rows)} | {args.min_tubes}-{args.max_tubes} | {pct(len(ok), len(rows))} | "
+        print("\n| scenes | tubes | arm policy | arranged (ground truth) | moves median | re-plans median | tubes/hour median | planning share median |")
+        print("|---|---|---|---|---|---|---|---|")
+        print(f"| {len(rows)} | {args.min_tubes}-{args.max_tubes} | {args.arm_policy} | {pct(len(ok), len(rows))} | "
               f"{statistics.median([r['n_moves'] for r in rows]):.0f} | {statistics.median([r['n_replans'] for r in rows]):.0f} | "
               f"{statistics.median(tph) if tph else 0:.0f} | {100 * statistics.median(share) if share else 0:.0f} % |")
 

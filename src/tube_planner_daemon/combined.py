@@ -44,6 +44,8 @@ __all__ = ["ARM_POLICIES", "CombinedResult", "CombinedPlanner", "MoveOutcome"]
 ARM_POLICIES = ("both", "left", "right")
 
 _AT_HOME_RAD = 1e-3
+#: After a task plan with the footprint filter failed, plan this many moves without it before the next try.
+_FOOTPRINT_RETRY_MOVES = 3
 
 
 @dataclass(frozen=True)
@@ -462,6 +464,39 @@ class CombinedPlanner:
                     return None
         return None
 
+    def redirected_move(self, state: TaskState, move: TaskMove, q: Mapping[Arm, Sequence[float]], arm_policy: str,
+                        filt: FootprintFilter, max_tries: int = 3) -> tuple[TaskMove, MoveOutcome] | None:
+        """After the footprint ruled out a move's place, the same tube to another hole that it allows.
+
+        Holes that admit the tube come first, then those where the placed tube keeps the most
+        grasps free and blocks the fewest picks of the other misplaced tubes. Each candidate is
+        planned (grasp reasoning, motion planning) as usual. Returns (logical move, outcome) or None.
+        """
+        lay = state.layout
+        cells = state.cells
+        s = lay.index(move.src)
+        k = cells[s]
+        scored = []
+        for d, hole in enumerate(lay.holes):
+            if hole is None or cells[d] != ord(".") or d == s or hole == move.dst:
+                continue
+            cand = TaskMove(move.tube_type, move.src, hole)
+            if not filt.move_ok(cells, s, d) or not is_legal(state, cand):
+                continue
+            after = state.apply(cand).cells
+            newly_blocked = 0
+            for j in filt.neighbours(d):
+                b = after[j]
+                if b != ord(".") and not lay.admits(j, chr(b)) and filt.pick_ok(cells, j) and not filt.pick_ok(after, j):
+                    newly_blocked += 1
+            scored.append((not lay.admits(d, move.tube_type), newly_blocked,
+                           -bin(max(filt.free(after, d, k), 0)).count("1"), d, cand))
+        for *_, cand in sorted(scored)[:max_tries]:
+            res = self.plan_move(state, cand, q, arm_policy)
+            if res.plan is not None:
+                return cand, res
+        return None
+
     # ------------------------------------------------------------------ the loop
     def plan(
         self,
@@ -509,19 +544,20 @@ class CombinedPlanner:
         failed: dict[tuple[TaskState, TaskMove], int] = {}
 
         filt = FootprintFilter(state.layout, self.footprints) if self.footprints else None
+        next_footprint_tp = 0
 
-        def take_clearing(j: int, move: TaskMove, cmove: TaskMove, cout: MoveOutcome):
-            """Record and keep a clearing move; returns the new (state, q)."""
+        def take_clearing(j: int, move: TaskMove, cmove: TaskMove, cout: MoveOutcome, key: str = "clearing_for"):
+            """Record and keep a clearing (or redirected) move; returns the new (state, q)."""
             reasonings.extend((cmove, r) for r in cout.reasonings)
             gr_times.append(cout.gr_time_s)
             mp_times.append(cout.mp_time_s)
             record.step("GR", j + 1, "success", cout.gr_time_s, _move_text(cmove),
-                        arms=[r.summary() for r in cout.reasonings], clearing_for=_move_text(move))
+                        arms=[r.summary() for r in cout.reasonings], **{key: _move_text(move)})
             record.step("MP", j + 1, "success", cout.mp_time_s, _move_text(cmove),
-                        arm=cout.plan.arm.value, reason="", clearing_for=_move_text(move))
+                        arm=cout.plan.arm.value, reason="", **{key: _move_text(move)})
             info = dict(cout.plan.info)
             info["exploration"] = [f"GR{record.n_task_plans}.{j + 1}", f"MP{record.n_task_plans}.{j + 1}"]
-            info["clearing_for"] = _move_text(move)
+            info[key] = _move_text(move)
             plan = replace(cout.plan, info=info)
             moves.append(plan)
             if on_move is not None:
@@ -550,8 +586,10 @@ class CombinedPlanner:
             if record.n_task_plans >= eff.max_task_plans:
                 return result("failed", f"gave up after {eff.max_task_plans} task plans; last failure: {last_failure}")
             tp = None
-            if self.footprints:
-                # First with the gripper's footprint as a filter; the plain filters when that fails.
+            if self.footprints and len(moves) >= next_footprint_tp:
+                # First with the gripper's footprint as a filter; the plain filters when that fails
+                # (and the footprint again only once a few more moves are planned: a smaller problem).
+                next_footprint_tp = len(moves) + _FOOTPRINT_RETRY_MOVES
                 tp = plan_task(state, weight_map=FootprintWeightMap(self.footprints, wm),
                                timeout_s=min(eff.footprint_task_timeout_s, max(0.05, eff.total_timeout_s - elapsed)))
                 expanded += tp.expanded
@@ -604,12 +642,16 @@ class CombinedPlanner:
                         record.step("GR", j, "failed", 0.0, _move_text(move), arms=[], reason=why, stage=stage)
                         last_failure = f"{_move_text(move)}: {why}"
                         replan = True
-                        if stage == "pick" and eff.clearing_moves:
-                            cleared = self.clearing_move(state, None, move, q, arm_policy, filt=filt)
-                            if cleared is not None:
-                                state, q = take_clearing(j, move, *cleared)
+                        if eff.clearing_moves:
+                            if stage == "pick":
+                                extra = self.clearing_move(state, None, move, q, arm_policy, filt=filt)
+                            else:
+                                extra = self.redirected_move(state, move, q, arm_policy, filt)
+                            if extra is not None:
+                                state, q = take_clearing(j, move, *extra, key="clearing_for" if stage == "pick"
+                                                         else "redirected_from")
                                 if max_moves is not None and len(moves) >= max_moves:
-                                    return result("solved", f"incremental: {len(moves)} move(s) planned (a clearing move)")
+                                    return result("solved", f"incremental: {len(moves)} move(s) planned (a {stage} repair)")
                         break
                 out = self.plan_move(state, move, q, arm_policy)
                 reasonings.extend((move, r) for r in out.reasonings)

@@ -289,7 +289,10 @@ class FootprintFilter:
         self._fp: dict[int, GripperFootprint] = {}
         self._nb: dict[int, tuple[tuple[int, dict[int, int], ...], ...]] = {}
         self._tab: dict[int, dict[int, tuple[int, tuple[int, ...]]]] = {}
-        self._last_pick: tuple[int, bytes, int] = (-1, b"", 0)  # the search asks for one pick, many places
+        self._nbk: dict[int, dict[int, tuple[tuple[int, dict[int, int]], ...]]] = {}
+        self._last_pick: tuple[int, bytes, int, int] = (-1, b"", 0, 0)  # the search asks for one pick, many places
+        self._dcells: bytes = b""
+        self._dcache: dict[tuple[int, int], tuple[int, int]] = {}
         for i, h in enumerate(layout.holes):
             if h is None or h.rack not in footprints:
                 continue
@@ -312,22 +315,54 @@ class FootprintFilter:
                     if per:
                         entries.append((j, per))
             self._nb[i] = tuple(entries)
+            byk: dict[int, list[tuple[int, dict[int, int]]]] = {}
+            for j, per in entries:
+                for k, m in per.items():
+                    byk.setdefault(k, []).append((j, m))
+            self._nbk[i] = {k: tuple(v) for k, v in byk.items()}
             self._tab[i] = {ord(ch): (t.valid, t.ring_masks) for ch, t in fp.tables.items()}
 
-    def free(self, cells: bytes, i: int, k: int) -> int:
+    def free(self, cells: bytes, i: int, k: int, skip: int = -1) -> int:
         """Unblocked grasps (mask) of a type-byte ``k`` tube at padded index ``i`` in ``cells``
-        (the cell ``i`` itself is ignored); -1 when the hole is not filtered or ``k`` unknown."""
+        (the cell ``i`` itself, and ``skip``, count as empty); -1 when the hole is not filtered or
+        ``k`` unknown."""
         tab = self._tab.get(i)
         if tab is None or k not in tab:
             return -1
         mask = 0
-        for j, per in self._nb[i]:
+        for j, per in self._nbk[i].get(k, ()):
             b = cells[j]
-            if b != _EMPTY and j != i:
-                m = per.get(k)
-                if m:
-                    mask |= m.get(b, 0)
+            if b != _EMPTY and j != skip:
+                mask |= per.get(b, 0)
         return tab[k][0] & ~mask
+
+    def _place_free(self, cells: bytes, d: int, k: int, s: int) -> int:
+        """``free(cells, d, k, skip=s)``, from a per-state cache of the unskipped value and of the
+        neighbours that blocked anything (the search asks for every pick and place of one state)."""
+        if cells is not self._dcells:
+            self._dcells = cells
+            self._dcache = {}
+        hit = self._dcache.get((d, k))
+        if hit is None:
+            tab = self._tab.get(d)
+            if tab is None or k not in tab:
+                hit = (-1, 0)
+            else:
+                mask = 0
+                who = 0
+                for j, per in self._nbk[d].get(k, ()):
+                    b = cells[j]
+                    if b != _EMPTY:
+                        m = per.get(b, 0)
+                        if m:
+                            mask |= m
+                            who |= 1 << j
+                hit = (tab[k][0] & ~mask, who)
+            self._dcache[(d, k)] = hit
+        full, who = hit
+        if full < 0 or not who >> s & 1:
+            return full
+        return self.free(cells, d, k, skip=s)
 
     def rings(self, i: int, k: int, free: int) -> int:
         """Bit mask of the rings with at least one grasp in ``free``."""
@@ -337,6 +372,10 @@ class FootprintFilter:
                 out |= 1 << r
         return out
 
+    def neighbours(self, i: int) -> tuple[int, ...]:
+        """Padded indices of the holes whose tubes can block grasps at ``i`` (and vice versa)."""
+        return tuple(j for j, _ in self._nb.get(i, ()))
+
     def pick_ok(self, cells: bytes, s: int) -> bool:
         """True unless every grasp of the tube at ``s`` is blocked by its neighbours."""
         return self.free(cells, s, cells[s]) != 0
@@ -345,21 +384,20 @@ class FootprintFilter:
         """True unless no ring has an unblocked grasp both at ``s`` (before) and at ``d`` (after)."""
         k = cells[s]
         last = self._last_pick
-        if last[0] == s and last[1] == cells:
-            fs = last[2]
+        if last[0] == s and last[1] is cells:
+            fs, rs = last[2], last[3]
         else:
             fs = self.free(cells, s, k)
-            self._last_pick = (s, cells, fs)
+            rs = self.rings(s, k, fs) if fs > 0 else 0
+            self._last_pick = (s, cells, fs, rs)
         if fs == 0:
             return False
-        after = bytearray(cells)
-        after[s] = _EMPTY
-        fd = self.free(bytes(after), d, k)
+        fd = self._place_free(cells, d, k, s)
         if fd == 0:
             return False
         if fs < 0 or fd < 0:
             return True
-        return bool(self.rings(s, k, fs) & self.rings(d, k, fd))
+        return bool(rs & self.rings(d, k, fd))
 
     def blockers(self, cells: bytes, s: int) -> list[int]:
         """Neighbours of ``s`` that block grasps of its tube, best to move first: those whose removal
@@ -377,9 +415,7 @@ class FootprintFilter:
             own = per.get(k, {}).get(b, 0) & valid
             if not own:
                 continue
-            after = bytearray(cells)
-            after[j] = _EMPTY
-            frees = self.free(bytes(after), s, k) != 0
+            frees = self.free(cells, s, k, skip=j) != 0
             scored.append((not frees, -bin(own).count("1"), j))
         return [j for _, _, j in sorted(scored)]
 
