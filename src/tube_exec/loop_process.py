@@ -34,6 +34,9 @@ from tube_exec.trajectory import TimedTrajectory
 __all__ = ["RtLoopProcess", "open_loop"]
 
 _FAULTS = tuple(FaultName)
+# [s] default of the child loop's busy wait around each due EgmRobot (RtLoop's spin_s): off, as
+# on this project's VM it did not reduce the stale cycles (docs/executive.md, bench --spin compare)
+SPIN_S = 0.0
 _SLOT = 21  # doubles per arm: fb(7) ref(7) mode token ok have cycle rx mask
 
 
@@ -54,8 +57,8 @@ class _Sink:
 class _ChildLoop(RtLoop):
     """The RtLoop of the child process: commands from, events to, the parent."""
 
-    def __init__(self, channels, limits, config, cmdq, evq, shm) -> None:
-        super().__init__(channels, limits, config)
+    def __init__(self, channels, limits, config, cmdq, evq, shm, spin_s: float = SPIN_S) -> None:
+        super().__init__(channels, limits, config, spin_s=spin_s)
         self._commands = cmdq
         sink = _Sink(evq)
         self._events = {arm: sink for arm in channels}
@@ -80,7 +83,7 @@ class _ChildLoop(RtLoop):
             buf[o + 20] = float(mask)
 
 
-def _child_main(ports, host, config, cmdq, evq, shm, ready, stop) -> None:
+def _child_main(ports, host, config, cmdq, evq, shm, ready, stop, spin_s=SPIN_S) -> None:
     from tube_exec.egm_client import EgmChannel
     from tube_exec.limits import load_arm_limits
 
@@ -89,7 +92,7 @@ def _child_main(ports, host, config, cmdq, evq, shm, ready, stop) -> None:
         for arm, port in ports.items():
             channels[arm] = EgmChannel(arm, (host, int(port)))
         limits = {arm: load_arm_limits(arm) for arm in ports}
-        loop = _ChildLoop(channels, limits, config, cmdq, evq, shm)
+        loop = _ChildLoop(channels, limits, config, cmdq, evq, shm, spin_s)
     except Exception as exc:  # reported to the parent, which raises it
         for ch in channels.values():
             ch.close()
@@ -99,7 +102,7 @@ def _child_main(ports, host, config, cmdq, evq, shm, ready, stop) -> None:
     try:
         loop.run(stop, wait_s=0.02)
     finally:
-        evq.put(("stats", loop.latencies(), loop.reply_latencies(), loop.realtime))
+        evq.put(("stats", loop.latencies(), loop.reply_latencies(), loop.realtime, loop.missed_messages()))
         loop.close()
 
 
@@ -111,13 +114,15 @@ class RtLoopProcess:
         config: the executive configuration.
         host: address to bind.
         start_timeout_s: how long to wait for the child to bind its sockets [s].
+        spin_s: the child loop's busy wait around each due EgmRobot (:class:`RtLoop`'s
+            ``spin_s``) [s]; 0 sleeps in ``select`` only.
 
     Raises:
         StateError: the child could not start (e.g. a port in use); the message says why.
     """
 
     def __init__(self, ports: Mapping[Arm, int], config: ExecutiveConfig, *, host: str = "127.0.0.1",
-                 start_timeout_s: float = 20.0) -> None:
+                 start_timeout_s: float = 20.0, spin_s: float = SPIN_S) -> None:
         self.config = config
         self._arms = tuple(ports)
         ctx = mp.get_context("spawn")
@@ -127,7 +132,8 @@ class RtLoopProcess:
         self._stop = ctx.Event()
         ready = ctx.Event()
         self._proc = ctx.Process(target=_child_main, name="egm-rt-loop",
-                                 args=(dict(ports), host, config, self._cmdq, self._evq, self._shm, ready, self._stop),
+                                 args=(dict(ports), host, config, self._cmdq, self._evq, self._shm, ready, self._stop,
+                                       float(spin_s)),
                                  daemon=True)
         self._local = {arm: collections.deque() for arm in self._arms}
         self._faults: dict[Arm, dict[FaultName, Fault]] = {arm: {} for arm in self._arms}
@@ -239,6 +245,10 @@ class RtLoopProcess:
     def reply_latencies(self) -> np.ndarray:
         """Reply latencies from the kernel's receive timestamp [s] (available after :meth:`close`)."""
         return self.stats[1] if self.stats else np.zeros(0)
+
+    def missed_messages(self) -> dict[Arm, int]:
+        """See :meth:`RtLoop.missed_messages` (available after :meth:`close`; empty before)."""
+        return dict(self.stats[3]) if self.stats else {}
 
     def close(self, timeout_s: float = 5.0) -> None:
         """Stop the child, collect its statistics, release the queues (idempotent)."""

@@ -42,7 +42,7 @@ class FakeClock:
 
 
 class Rig:
-    def __init__(self, world, arms=tuple(Arm), egm_overrides=None, exec_overrides=None, components=()):
+    def __init__(self, world, arms=tuple(Arm), egm_overrides=None, exec_overrides=None, components=(), spin_s=0.0):
         self.world = world
         self.components = list(components)  # more cell components: tick(sim_time_s) after the step
         egm = load_egm_config()
@@ -58,11 +58,12 @@ class Rig:
         try:
             for arm in arms:
                 self.controllers[arm] = EgmControllerEmulator(
-                    world, arm, port=0, sensor_addr=self.channels[arm].address, config=egm, limits=LIMITS[arm])
+                    world, arm, port=0, sensor_addr=self.channels[arm].address, config=egm, limits=LIMITS[arm],
+                    clock=lambda: world.sim_time_s)  # lock-step: every cycle gives the sensor its full window
         except Exception:
             self.close()
             raise
-        self.loop = RtLoop(self.channels, LIMITS, cfg, clock=self.clock)
+        self.loop = RtLoop(self.channels, LIMITS, cfg, clock=self.clock, spin_s=spin_s)
         self.feedback = {arm: [] for arm in arms}
 
     def cycle(self, n: int = 1, wait_s: float = 0.002) -> None:

@@ -236,6 +236,14 @@ def _entries(d: Mapping[str, Any], key: str) -> Iterable[Any]:
     return value
 
 
+def _mask_of(indices: Iterable[int]) -> int:
+    """Bitboard with the bits of ``indices`` set (each once, however often it occurs)."""
+    mask = 0
+    for i in indices:
+        mask |= 1 << i
+    return mask
+
+
 class _Compiled:
     """A weight map's records on one layout's padded indices (records of other racks drop out)."""
 
@@ -267,13 +275,25 @@ class _Compiled:
         self.empty = not (self.pick or self.place or self.pair)
         # holes whose 3x3 pattern a record reads: a pick at s or place at d needs a check only
         # when s or d is one of these
-        self.pick_mask = sum(1 << i for i in self.pick) | sum(1 << i for i, _ in self.pair)
-        self.place_mask = sum(1 << i for i in self.place) | sum(1 << j for _, j in self.pair)
+        # (OR, not sum: several pair records share a source or a destination hole)
+        self.pick_mask = _mask_of(self.pick) | _mask_of(i for i, _ in self.pair)
+        self.place_mask = _mask_of(self.place) | _mask_of(j for _, j in self.pair)
+        self.pick_hole_mask = _mask_of(self.pick)  # holes with pick records (not pairs)
+        self.place_hole_mask = _mask_of(self.place)  # holes with place records (not pairs)
 
     def pick_blocked(self, cells: bytes, s: int) -> bool:
         """True if a pick record forbids picking from ``s`` in ``cells``."""
         pats = self.pick.get(s)
         return bool(pats) and self.layout.neighbourhood(cells, s) in pats  # type: ignore[operator]
+
+    def place_pattern_blocked(self, cells: bytes, d: int, tube_type: int) -> bool:
+        """True if a place record forbids a tube of ``tube_type`` (a byte) into ``d`` with the
+        pattern ``d`` has in ``cells`` (a source tube already out; pair records not checked)."""
+        places = self.place.get(d)
+        if not places:
+            return False
+        pattern = self.layout.neighbourhood(cells, d)
+        return (pattern, chr(tube_type)) in places or (pattern, None) in places
 
     def place_blocked(self, cells: bytes, s: int, d: int) -> bool:
         """True if a place or pair record forbids the move ``s`` -> ``d`` in ``cells`` (before the move)."""
