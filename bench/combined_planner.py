@@ -13,6 +13,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import platform
 import statistics
 import sys
@@ -61,6 +62,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--jsonl", type=Path, default=None, help="also write one JSON line per scene")
     ap.add_argument("--timeout", type=float, default=None, help="per-scene budget [s] (planner.yaml's by default)")
+    ap.add_argument("--no-footprint", action="store_true", help="plan without the gripper's footprint filter (for comparison)")
     args = ap.parse_args()
     tt = load_tube_types()
     types = {ch: tt[name] for ch, name in TYPES.items()}
@@ -73,6 +75,8 @@ def main() -> int:
         if args.timeout is not None:
             eff = dataclasses.replace(planner.cfg.effort, total_timeout_s=args.timeout)
             planner.cfg = dataclasses.replace(planner.cfg, effort=eff)
+        if args.no_footprint:
+            planner.footprints = {}
         for i in range(args.scenes):
             state = random_state(rng)
             t0 = time.perf_counter()
@@ -106,11 +110,19 @@ def main() -> int:
 
     print(f"Combined planner benchmark, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, "
           f"{platform.node()} ({platform.processor() or platform.machine()}, Python {platform.python_version()}), "
-          f"{args.scenes} scenes, seed {args.seed}, budget {planner.cfg.effort.total_timeout_s:.0f} s per scene")
+          f"{args.scenes} scenes, seed {args.seed}, budget {planner.cfg.effort.total_timeout_s:.0f} s per scene"
+          f"{', without the footprint filter' if args.no_footprint else ''}, load average {os.getloadavg()[0]:.1f}")
     print()
     print("| metric | value |")
     print("|---|---|")
+    proved = [r for r in rows if r["status"] == "infeasible"]
+    rest = len(rows) - len(proved)
     print(f"| fully planned | {len(solved)}/{len(rows)} ({100.0 * len(solved) / max(1, len(rows)):.0f} %) |")
+    print(f"| proved infeasible (reason given) | {len(proved)}/{len(rows)} |")
+    print(f"| fully planned, of the scenes not proved infeasible | {len(solved)}/{rest} "
+          f"({100.0 * len(solved) / max(1, rest):.0f} %) |")
+    print(f"| moves / misplaced tubes (median, solved) | "
+          f"{med([r['moves'] / r['misplaced'] for r in solved if r['misplaced']])} |")
     print(f"| moves per scene (median, solved) | {med([r['moves'] for r in solved])} |")
     print(f"| re-explorations per scene (median / max, solved) | {med([r['reexplorations'] for r in solved])} / "
           f"{max([r['reexplorations'] for r in solved], default=0)} |")

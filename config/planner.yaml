@@ -28,5 +28,5 @@ effort:
   total_timeout_s: 120.0      # [s] whole combined planning call
   seed: 7                     # seed of every random draw (IK restarts, OMPL)
   clearing_moves: true        # after a failed pick, move a tube that blocked the gripper [true|false]
-  footprint_filter: false     # plan and check logical moves with the gripper's footprint table (tubes that block the gripper) [true|false]
+  footprint_filter: true      # plan and check logical moves with the gripper's footprint table (tubes that block the gripper) [true|false]
   footprint_task_timeout_s: 1.5   # [s] budget of the task plan with the footprint filter; the plain filters after that

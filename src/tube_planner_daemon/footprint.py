@@ -565,8 +565,21 @@ class _FootprintCompiled:
         self.filt = filt
         self.layout = base.layout
         self.empty = False
-        self.pick_mask = -1  # every hole needs the check
-        self.place_mask = -1
+        # every hole needs the check (the search's guide, too, asks these for misplaced tubes)
+        self.pick_mask = self.pick_hole_mask = -1
+        self.place_mask = self.place_hole_mask = -1
+
+    def __getattr__(self, name: str):
+        # anything else the search may ask of the records is the records' answer
+        return getattr(self.base, name)
+
+    def place_pattern_blocked(self, cells: bytes, d: int, tube_type: int) -> bool:
+        """True if a place record or the footprint forbids a ``tube_type`` (byte) tube into ``d``
+        (``cells`` with the source tube already out)."""
+        b = self.base
+        if not b.empty and b.place_hole_mask >> d & 1 and b.place_pattern_blocked(cells, d, tube_type):
+            return True
+        return self.filt.free(cells, d, tube_type) == 0
 
     def pick_blocked(self, cells: bytes, s: int) -> bool:
         """True if a record or the footprint forbids picking from ``s``."""

@@ -187,13 +187,16 @@ def test_a_tube_boxed_in_by_tall_caps_is_planned_around_with_the_footprint(defau
     assert {"main[0,4]", "main[4,4]"} <= set(sources[:red]), sources
 
 
-def test_a_tube_boxed_in_by_tall_caps_is_freed_by_clearing_moves(cell, cfg, tube_types):
+def test_a_tube_boxed_in_by_tall_caps_is_freed_by_clearing_moves(default_planned):
     """Without the footprint filter: its pick fails in grasp reasoning; the planner moves a blocker
     away (a clearing move) and re-plans."""
-    plain = dataclasses.replace(cfg, effort=dataclasses.replace(cfg.effort, footprint_filter=False))
+    planner, _, _ = default_planned
     state = state_of(BOXED_IN)
-    with CombinedPlanner([rack_at("main", 0.40)], tube_types, cell, plain) as planner:
+    footprints, planner.footprints = planner.footprints, {}
+    try:
         result = planner.plan(state)
+    finally:
+        planner.footprints = footprints
     assert result.status == "solved", result.reason
     attempts = result.exploration["attempts"]
     assert attempts[1]["id"] == "GR1.0" and attempts[1]["outcome"] == "failed"
