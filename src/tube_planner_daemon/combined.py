@@ -206,11 +206,18 @@ class CombinedPlanner:
             out[hole] = self.tube_types[ch]
         return out
 
-    def _arm_order(self, move: TaskMove, policy: str) -> list[Arm]:
+    def _arm_order(self, move: TaskMove, policy: str, q: Mapping[Arm, Sequence[float]] | None = None) -> list[Arm]:
+        """Arms to try for a move: the policy's one; with ``both``, the arm that made the last move
+        first when ``effort.keep_arm`` (a switch sends the other arm home first), else the arm on
+        the source hole's side."""
         if policy == "left":
             return [Arm.LEFT]
         if policy == "right":
             return [Arm.RIGHT]
+        if q is not None and self.cfg.effort.keep_arm:
+            away = [a for a in Arm if not self._at_home(a, q[a])]
+            if len(away) == 1:
+                return [away[0], Arm.RIGHT if away[0] is Arm.LEFT else Arm.LEFT]
         y = float(self.world.hole_pose(move.src)[1, 3])
         return [Arm.LEFT, Arm.RIGHT] if y >= 0.0 else [Arm.RIGHT, Arm.LEFT]
 
@@ -238,7 +245,7 @@ class CombinedPlanner:
         stages: list[str] = []
         gr_time = mp_time = 0.0
         self.world.detach()
-        for arm in self._arm_order(move, arm_policy):
+        for arm in self._arm_order(move, arm_policy, q):
             other = Arm.RIGHT if arm is Arm.LEFT else Arm.LEFT
             t0 = time.perf_counter()
             # The other arm goes home first when it is elsewhere (a "home" step).

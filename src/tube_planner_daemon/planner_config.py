@@ -76,6 +76,7 @@ class EffortConfig:
     clearing_moves: bool
     footprint_filter: bool
     footprint_task_timeout_s: float  # [s]
+    keep_arm: bool
 
 
 @dataclass(frozen=True)
@@ -162,6 +163,7 @@ def parse_planner_config(raw: Any) -> PlannerConfig:
             footprint_filter=_flag(e, "footprint_filter", "planner.effort"),
             footprint_task_timeout_s=require_number(e, "footprint_task_timeout_s", "planner.effort", minimum=0.01,
                                                     maximum=3600.0),
+            keep_arm=_flag(e, "keep_arm", "planner.effort"),
         ),
     )
 

@@ -193,10 +193,13 @@ def test_a_tube_boxed_in_by_tall_caps_is_freed_by_clearing_moves(default_planned
     planner, _, _ = default_planned
     state = state_of(BOXED_IN)
     footprints, planner.footprints = planner.footprints, {}
+    cfg = planner.cfg
+    planner.cfg = dataclasses.replace(cfg, effort=dataclasses.replace(cfg.effort, keep_arm=False))
     try:
         result = planner.plan(state)
     finally:
         planner.footprints = footprints
+        planner.cfg = cfg
     assert result.status == "solved", result.reason
     attempts = result.exploration["attempts"]
     assert attempts[1]["id"] == "GR1.0" and attempts[1]["outcome"] == "failed"
@@ -207,3 +210,24 @@ def test_a_tube_boxed_in_by_tall_caps_is_freed_by_clearing_moves(default_planned
     for m in result.moves:
         s = s.apply(TaskMove(m.tube_type, m.from_hole, m.to_hole))
     assert s.is_solved()
+
+
+def test_both_arms_keep_the_arm_of_the_last_move(default_planned):
+    """Two tubes on opposite sides of the rack: by side, each arm takes one (an arm switch, the
+    other arm home first); with ``keep_arm`` the arm of the first move makes the second too."""
+    planner, _, _ = default_planned
+    state = state_of({"main": ("1........1\n..........\n..........\n..........\n..........",
+                               ".1......1.\n..........\n..........\n..........\n..........")})
+    cfg = planner.cfg
+    try:
+        planner.cfg = dataclasses.replace(cfg, effort=dataclasses.replace(cfg.effort, keep_arm=False))
+        by_side = planner.plan(state)
+        planner.cfg = dataclasses.replace(cfg, effort=dataclasses.replace(cfg.effort, keep_arm=True))
+        kept = planner.plan(state)
+    finally:
+        planner.cfg = cfg
+    assert by_side.status == kept.status == "solved"
+    assert {m.arm for m in by_side.moves} == {Arm.LEFT, Arm.RIGHT}
+    assert len(kept.moves) == 2 and kept.moves[0].arm is kept.moves[1].arm
+    assert not any(isinstance(s, JointPathStep) and s.name == "home" for s in kept.moves[1].steps
+                   if s.arm is not kept.moves[1].arm)
