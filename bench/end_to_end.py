@@ -1,6 +1,6 @@
 """End-to-end benchmark: seeded scenes arranged in the simulated cell in real time; the fault matrix.
 
-    .venv/bin/python bench/end_to_end.py [--scenes 10] [--min-tubes 10] [--max-tubes 25]
+    .venv/bin/python bench/end_to_end.py [--scenes 10] [--min-tubes 10] [--max-tubes 24]
                                          [--fault-seeds 5] [--kinds overload,slip,...] [--fault-tubes 6]
 
 Every run brings up the whole cell (:class:`launch_py.session.CellSession`: its own master, ports
@@ -13,7 +13,9 @@ simulator's ground truth. Prints two markdown tables:
    with its reason and every tube accounted for), lost tubes.
 
 Scenes: one 5x10 rack at the default pose, ``n`` tubes of 3 types at random holes (seeded), goal
-``default`` (columns of 1, 2, 3: 10 holes per type), so any mix of up to 10 per type is feasible.
+``default`` (two columns per type: 10 holes each), at most 8 tubes per type: the gripper cannot
+fill two neighbouring columns completely (its fingers need free neighbours; the planner proves
+9 or 10 infeasible), so every scene here can be arranged.
 """
 
 from __future__ import annotations
@@ -38,15 +40,16 @@ from yumi_sim.fault_injection import FAULT_KINDS  # noqa: E402
 
 GOAL = ["11..22..33"] * 5
 TYPES = {"1": "blue_cap_16x100", "2": "red_cap_13x75", "3": "purple_cap_15x90"}
+MAX_PER_TYPE = 8  # of the 10 holes a type's two goal columns have (see the module docstring)
 FAULT_PARAMS = {"overload": "{delay_s: 1.5}", "egm_loss": "{n: 5}", "misdetect": "{type: 2}"}
 
 
 def make_scene(seed: int, n_tubes: int) -> str:
-    """A seeded scene: ``n_tubes`` (<= 30) of 3 types, at most 10 per type, at random holes."""
+    """A seeded scene: ``n_tubes`` (<= 24) of 3 types, at most 8 per type, at random holes."""
     rng = np.random.default_rng(seed)
     counts = [0, 0, 0]
     for _ in range(n_tubes):
-        choices = [i for i in range(3) if counts[i] < 10]
+        choices = [i for i in range(3) if counts[i] < MAX_PER_TYPE]
         counts[int(rng.choice(choices))] += 1
     tubes = [str(i + 1) for i in range(3) for _ in range(counts[i])]
     holes = rng.permutation(50)[:n_tubes]
@@ -98,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=10)
     ap.add_argument("--min-tubes", type=int, default=10)
-    ap.add_argument("--max-tubes", type=int, default=25)
+    ap.add_argument("--max-tubes", type=int, default=24)
     ap.add_argument("--fault-seeds", type=int, default=5)
     ap.add_argument("--fault-tubes", type=int, default=6, help="tubes in each fault-matrix scene")
     ap.add_argument("--kinds", default=",".join(FAULT_KINDS))
