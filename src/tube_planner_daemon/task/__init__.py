@@ -4,6 +4,7 @@ ROS-free. The combined planner calls :func:`plan_task` and records failures in a
 :class:`WeightMap` before re-planning from the present :class:`TaskState`.
 """
 
+from tube_planner_daemon.task.fill import fill_shortfall, must_fill_mask, unfillable_mask
 from tube_planner_daemon.task.frozen import dead_mask, frozen_mask, frozen_problem, peel_layers
 from tube_planner_daemon.task.search import FAST_WEIGHT, TaskPlanResult, TaskStatus, capacity_problem, plan_task
 from tube_planner_daemon.task.state import (
@@ -31,10 +32,13 @@ __all__ = [
     "accessible_mask",
     "capacity_problem",
     "dead_mask",
+    "fill_shortfall",
     "frozen_mask",
     "frozen_problem",
     "is_legal",
+    "must_fill_mask",
     "open_patterns",
     "peel_layers",
     "plan_task",
+    "unfillable_mask",
 ]
