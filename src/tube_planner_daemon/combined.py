@@ -552,6 +552,9 @@ class CombinedPlanner:
 
         filt = FootprintFilter(state.layout, self.footprints) if self.footprints else None
         next_footprint_tp = 0
+        # the records the task planner sees: ``wm`` (grasp-reasoning and motion-planning failures,
+        # kept) plus the footprint failures found in the present state (dropped after each move)
+        local, local_state = wm.copy(), state
 
         def take_clearing(j: int, move: TaskMove, cmove: TaskMove, cout: MoveOutcome, key: str = "clearing_for"):
             """Record and keep a clearing (or redirected) move; returns the new (state, q)."""
@@ -592,29 +595,32 @@ class CombinedPlanner:
                               + (f"; last failure: {last_failure}" if last_failure else ""))
             if record.n_task_plans >= eff.max_task_plans:
                 return result("failed", f"gave up after {eff.max_task_plans} task plans; last failure: {last_failure}")
+            if local_state != state:
+                # a move was planned since: footprint records of the last state no longer apply
+                local, local_state = wm.copy(), state
             tp = None
             if self.footprints and len(moves) >= next_footprint_tp:
                 # First with the gripper's footprint as a filter; the plain filters when that fails
                 # (and the footprint again only once a few more moves are planned: a smaller problem).
                 next_footprint_tp = len(moves) + _FOOTPRINT_RETRY_MOVES
-                tp = plan_task(state, weight_map=FootprintWeightMap(self.footprints, wm),
+                tp = plan_task(state, weight_map=FootprintWeightMap(self.footprints, local),
                                timeout_s=min(eff.footprint_task_timeout_s, max(0.05, eff.total_timeout_s - elapsed)))
                 expanded += tp.expanded
                 record.task_plan(tp.status.value, tp.time_s, n_moves=tp.n_moves, expanded=tp.expanded,
-                                 reason=tp.reason, weight_map_records=len(wm), footprint=True)
+                                 reason=tp.reason, weight_map_records=len(local), footprint=True)
                 if not tp.solved:
                     tp = None
                     elapsed = time.perf_counter() - t0
             if tp is None:
-                tp = plan_task(state, weight_map=wm,
+                tp = plan_task(state, weight_map=local,
                                timeout_s=min(eff.task_timeout_s, max(0.05, eff.total_timeout_s - elapsed)))
                 expanded += tp.expanded
                 record.task_plan(tp.status.value, tp.time_s, n_moves=tp.n_moves, expanded=tp.expanded,
-                                 reason=tp.reason, weight_map_records=len(wm))
+                                 reason=tp.reason, weight_map_records=len(local))
             if not tp.solved:
                 why = tp.reason or tp.status.value
                 if last_failure:
-                    why += f" (after {len(wm)} recorded failures; last: {last_failure})"
+                    why += f" (after {len(local)} recorded failures; last: {last_failure})"
                 return result(tp.status.value, why)
             if tp.n_moves == 0:
                 break
@@ -633,6 +639,7 @@ class CombinedPlanner:
                     stage = "place" if n == 1 else "pick"
                     try:
                         wm.record_move_failure(state, move, stage)
+                        local.record_move_failure(state, move, stage)
                     except StateError:
                         pass
                     why = f"already failed in this state; record widened to {stage}"
@@ -644,7 +651,9 @@ class CombinedPlanner:
                     blocked = self._footprint_failure(filt, state, move)
                     if blocked:
                         stage, why = blocked
-                        wm.record_move_failure(state, move, stage)
+                        # Only for this state: the footprint decides exactly and cheaply in any
+                        # other, where a 3x3-pattern record would over- or under-generalise.
+                        local.record_move_failure(state, move, stage)
                         failed[(state, move)] = 1
                         record.step("GR", j, "failed", 0.0, _move_text(move), arms=[], reason=why, stage=stage)
                         last_failure = f"{_move_text(move)}: {why}"
@@ -673,6 +682,7 @@ class CombinedPlanner:
                                 reason=out.reason)
                 if out.plan is None:
                     wm.record_move_failure(state, move, out.stage)
+                    local.record_move_failure(state, move, out.stage)
                     failed[(state, move)] = 1
                     last_failure = f"{_move_text(move)}: {out.reason}"
                     replan = True
