@@ -26,7 +26,7 @@ rack:
   max_racks: 2                # more rack-sized clusters than this: "several racks"
   names:                      # number of racks seen -> {rack name: anchor [x, y] in world [m]}; each rack
     1: {main: [0.40, 0.0]}    # takes the name of the nearest free anchor (config/scenes/*.yaml use these)
-    2: {source: [0.40, 0.115], target: [0.40, -0.115]}
+    2: {source: [0.345, 0.0], target: [0.455, 0.0]}
 classifier:
   model: models/tube_classifier.pt   # relative to the repository root (or absolute)
   confidence_threshold: 0.90  # [0, 1] below this a hole is unknown ('?'), never guessed

@@ -99,9 +99,9 @@ def test_goal_pattern_from_a_scanned_rack(vision_cfg, sensor_cfg, model):
 
 
 def test_two_racks_take_the_names_of_their_anchors(vision_cfg, sensor_cfg, model):
-    # as in config/scenes/separation.yaml: `source` on the robot's left, `target` on its right
-    src = placement(vision_cfg, (0.40, 0.12), -90.0, name="source")
-    dst = placement(vision_cfg, (0.40, -0.12), -90.0, rows=("." * 10,) * 5, name="target")
+    # as in config/scenes/separation.yaml: `source` nearer the robot, `target` behind it
+    src = placement(vision_cfg, (0.345, 0.0), -90.0, name="source")
+    dst = placement(vision_cfg, (0.455, 0.0), -90.0, rows=("." * 10,) * 5, name="target")
     _, scan = scan_world(vision_cfg, sensor_cfg, [dst, src], seed=41)
     rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
     assert rec.ok, rec.reason
