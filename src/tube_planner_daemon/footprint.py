@@ -36,22 +36,15 @@ from tube_common.config import RackType, TubeType
 from tube_common.errors import ConfigError
 from tube_planner_daemon.grasp_reasoning import grip_width_m
 from tube_planner_daemon.grasps import GraspCandidate, T_tube_tcp
+from tube_planner_daemon.kinematics import urdf_origin
 from tube_planner_daemon.task.weights import WeightMap
-from tube_planner_daemon.transforms import make_transform, matrix_to_quaternion_xyzw, rpy_to_matrix, translation
+from tube_planner_daemon.transforms import matrix_to_quaternion_xyzw, translation
 
 __all__ = ["GripperFootprint", "FootprintFilter", "FootprintWeightMap", "footprint_for", "gripper_urdf", "packing_limit", "WINDOW"]
 
 #: Offsets (rows, columns) examined around a hole: -WINDOW .. WINDOW each way.
 WINDOW = 3
 _EMPTY = ord(".")
-
-
-def _origin(el: ET.Element | None) -> np.ndarray:
-    if el is None:
-        return np.eye(4)
-    xyz = [float(v) for v in el.get("xyz", "0 0 0").split()]
-    rpy = [float(v) for v in el.get("rpy", "0 0 0").split()]
-    return make_transform(rpy_to_matrix(rpy), xyz)
 
 
 def gripper_urdf(urdf_path: Path, side: str = "r") -> str:
@@ -85,7 +78,7 @@ def gripper_urdf(urdf_path: Path, side: str = "r") -> str:
         parent = j.find("parent")
         if parent is None or parent.get("link") != flange:
             raise ConfigError(f"urdf.{j.get('name')}", f"expected parent {flange}")
-    T_tcp_base = np.linalg.inv(_origin(j_tcp.find("origin"))) @ _origin(j_base.find("origin"))
+    T_tcp_base = np.linalg.inv(urdf_origin(j_tcp.find("origin"))) @ urdf_origin(j_base.find("origin"))
     finger_joints = [j for j in joints.values() if j.find("parent") is not None
                      and j.find("parent").get("link") == base and j.get("type") == "prismatic"]
     if len(finger_joints) != 2 or base not in links:

@@ -322,7 +322,8 @@ class ArmKinematics:
         return (np.linalg.norm(err[:, :3], axis=1) < cfg.tolerance_m) & (np.linalg.norm(err[:, 3:], axis=1) < cfg.tolerance_rad)
 
 
-def _origin(el: ET.Element | None) -> np.ndarray:
+def urdf_origin(el: ET.Element | None) -> np.ndarray:
+    """A URDF `<origin xyz rpy>` element as a 4x4 transform (identity when absent)."""
     if el is None:
         return np.eye(4)
     xyz = [float(v) for v in el.get("xyz", "0 0 0").split()]
@@ -373,7 +374,7 @@ def load_arm_kinematics(
     lo, hi = [], []
     acc = np.eye(4)
     for j in chain:
-        acc = acc @ _origin(j.find("origin"))
+        acc = acc @ urdf_origin(j.find("origin"))
         if j.get("type") in ("revolute", "continuous"):
             fixed_before.append(acc)
             axis_el = j.find("axis")
