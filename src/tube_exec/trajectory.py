@@ -89,6 +89,29 @@ def _fail(status: TimingStatus, reason: str, t0: float) -> TimingResult:
     return TimingResult(status, reason, None, time.perf_counter() - t0)
 
 
+def _check_scales(velocity_scale: float, acceleration_scale: float, dt_s: float) -> None:
+    if not (0 < velocity_scale <= 1 and 0 < acceleration_scale <= 1 and dt_s > 0):
+        raise ValueError("velocity_scale and acceleration_scale must be in (0, 1], dt_s > 0")
+
+
+def _invalid_waypoints(wp: np.ndarray, limits: ArmLimits, t0: float) -> TimingResult | None:
+    """INVALID_PATH for a non-finite waypoint or one outside the position limits, else None."""
+    if not np.all(np.isfinite(wp)):
+        return _fail(TimingStatus.INVALID_PATH, "a waypoint is not finite", t0)
+    for i, q in enumerate(wp):
+        if not limits.contains(q, 1e-9):
+            j = int(np.argmax(np.maximum(limits.lower_rad - q, q - limits.upper_rad)))
+            return _fail(TimingStatus.INVALID_PATH, f"waypoint {i} joint {j} = {q[j]:.4f} rad is outside its limits", t0)
+    return None
+
+
+def _at_rest(q_rad: np.ndarray, dt_s: float, t0: float) -> TimingResult:
+    """Nothing to move: one sample at ``q_rad``, at rest."""
+    z = np.zeros((1, 7))
+    return TimingResult(TimingStatus.OK, "", TimedTrajectory(dt_s, 0.0, _ro(np.asarray(q_rad)[None]), _ro(z), _ro(z)),
+                        time.perf_counter() - t0)
+
+
 def time_parameterize(
     waypoints_rad,
     limits: ArmLimits,
@@ -124,24 +147,19 @@ def time_parameterize(
     import toppra.constraint as constraint
 
     t0 = time.perf_counter()
-    if not (0 < velocity_scale <= 1 and 0 < acceleration_scale <= 1 and dt_s > 0):
-        raise ValueError("velocity_scale and acceleration_scale must be in (0, 1], dt_s > 0")
+    _check_scales(velocity_scale, acceleration_scale, dt_s)
     wp = np.asarray(waypoints_rad, dtype=float)
     if wp.ndim != 2 or wp.shape[1] != 7 or wp.shape[0] < 2:
         return _fail(TimingStatus.INVALID_PATH, f"expected (N>=2, 7) waypoints, got shape {wp.shape}", t0)
-    if not np.all(np.isfinite(wp)):
-        return _fail(TimingStatus.INVALID_PATH, "a waypoint is not finite", t0)
-    for i, q in enumerate(wp):
-        if not limits.contains(q, 1e-9):
-            j = int(np.argmax(np.maximum(limits.lower_rad - q, q - limits.upper_rad)))
-            return _fail(TimingStatus.INVALID_PATH, f"waypoint {i} joint {j} = {q[j]:.4f} rad is outside its limits", t0)
+    bad = _invalid_waypoints(wp, limits, t0)
+    if bad is not None:
+        return bad
     # drop repeated waypoints: a zero-length segment has no direction
     seg = np.linalg.norm(np.diff(wp, axis=0), axis=1)
     keep = np.concatenate([[True], seg > 1e-9])
     wp = wp[keep]
     if wp.shape[0] < 2:  # nothing to move: a single sample at rest
-        z = np.zeros((1, 7))
-        return TimingResult(TimingStatus.OK, "", TimedTrajectory(dt_s, 0.0, _ro(wp[:1]), _ro(z), _ro(z)), time.perf_counter() - t0)
+        return _at_rest(wp[0], dt_s, t0)
     ss = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(wp, axis=0), axis=1))])
     path = ta.SplineInterpolator(ss, wp, bc_type="natural")  # two waypoints: a straight line
     v = np.asarray(limits.velocity_rad_s) * velocity_scale
@@ -240,20 +258,15 @@ def time_straight_line(
         outside the position limits; INFEASIBLE if ruckig cannot synchronise the joints.
     """
     t0 = time.perf_counter()
-    if not (0 < velocity_scale <= 1 and 0 < acceleration_scale <= 1 and dt_s > 0):
-        raise ValueError("velocity_scale and acceleration_scale must be in (0, 1], dt_s > 0")
+    _check_scales(velocity_scale, acceleration_scale, dt_s)
     wp = np.asarray(waypoints_rad, dtype=float)
     if wp.shape != (2, 7):
         return _fail(TimingStatus.INVALID_PATH, f"expected (2, 7) waypoints, got shape {wp.shape}", t0)
-    if not np.all(np.isfinite(wp)):
-        return _fail(TimingStatus.INVALID_PATH, "a waypoint is not finite", t0)
-    for i, q in enumerate(wp):
-        if not limits.contains(q, 1e-9):
-            j = int(np.argmax(np.maximum(limits.lower_rad - q, q - limits.upper_rad)))
-            return _fail(TimingStatus.INVALID_PATH, f"waypoint {i} joint {j} = {q[j]:.4f} rad is outside its limits", t0)
+    bad = _invalid_waypoints(wp, limits, t0)
+    if bad is not None:
+        return bad
     if float(np.linalg.norm(wp[1] - wp[0])) <= 1e-9:
-        z = np.zeros((1, 7))
-        return TimingResult(TimingStatus.OK, "", TimedTrajectory(dt_s, 0.0, _ro(wp[:1]), _ro(z), _ro(z)), time.perf_counter() - t0)
+        return _at_rest(wp[0], dt_s, t0)
     v = np.asarray(limits.velocity_rad_s) * velocity_scale
     a = np.asarray(limits.acceleration_rad_s2) * acceleration_scale
     line = _straight_line(wp[0], wp[1], limits, v, a, dt_s)

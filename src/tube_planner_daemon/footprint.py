@@ -24,7 +24,6 @@ Built in a private pybullet DIRECT client with a gripper-only model cut out of t
 
 from __future__ import annotations
 
-import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -38,7 +37,7 @@ from tube_planner_daemon.grasp_reasoning import grip_width_m
 from tube_planner_daemon.grasps import GraspCandidate, T_tube_tcp
 from tube_planner_daemon.kinematics import urdf_origin
 from tube_planner_daemon.task.weights import WeightMap
-from tube_planner_daemon.transforms import matrix_to_quaternion_xyzw, translation
+from tube_planner_daemon.transforms import matrix_to_quaternion_xyzw, matrix_to_rpy, translation
 
 __all__ = ["GripperFootprint", "FootprintFilter", "FootprintWeightMap", "footprint_for", "gripper_urdf", "packing_limit", "WINDOW"]
 
@@ -83,7 +82,7 @@ def gripper_urdf(urdf_path: Path, side: str = "r") -> str:
                      and j.find("parent").get("link") == base and j.get("type") == "prismatic"]
     if len(finger_joints) != 2 or base not in links:
         raise ConfigError(f"urdf.{base}", "expected the gripper base with two prismatic fingers")
-    rpy = _rpy_of(T_tcp_base[:3, :3])
+    rpy = matrix_to_rpy(T_tcp_base[:3, :3])
     parts = ['<?xml version="1.0"?>', '<robot name="servo_gripper">',
              '  <link name="tcp"><inertial><origin xyz="0 0 0"/><mass value="0.01"/>'
              '<inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" iyz="0" izz="1e-6"/></inertial></link>',
@@ -101,14 +100,6 @@ def gripper_urdf(urdf_path: Path, side: str = "r") -> str:
         parts.append(ET.tostring(links[child], encoding="unicode"))
     parts.append("</robot>")
     return "\n".join(parts)
-
-
-def _rpy_of(R: np.ndarray) -> tuple[float, float, float]:
-    """URDF roll-pitch-yaw of a rotation (R = Rz(y) Ry(p) Rx(r))."""
-    p = math.asin(max(-1.0, min(1.0, -float(R[2, 0]))))
-    r = math.atan2(float(R[2, 1]), float(R[2, 2]))
-    y = math.atan2(float(R[1, 0]), float(R[0, 0]))
-    return (r, p, y)
 
 
 @dataclass(frozen=True)
@@ -141,7 +132,6 @@ class GripperFootprint:
                  candidates: Mapping[str, Sequence[GraspCandidate]], tolerance_m: float) -> None:
         self.rack_type = rack_type
         self.tables: dict[str, _TypeTable] = {}
-        self.n_candidates = {ch: len(c) for ch, c in candidates.items()}
         import pybullet as pb
 
         cid = pb.connect(pb.DIRECT)
@@ -243,20 +233,6 @@ class GripperFootprint:
                 blocked={off: dict(m) for off, m in blocked.items() if m},
             )
 
-    def free_grasps(self, ch: str, neighbours: Mapping[tuple[int, int], str]) -> int:
-        """Grasps of a type-``ch`` tube that no neighbour blocks (bit mask over its candidates).
-
-        Args:
-            ch: the tube's type character.
-            neighbours: (row offset, column offset) -> type character of each neighbouring tube.
-        """
-        t = self.tables[ch]
-        mask = 0
-        for off, other in neighbours.items():
-            mask |= t.blocked.get(off, {}).get(other, 0)
-        return t.valid & ~mask
-
-
 def _rack_body(pb, cid: int, rt: RackType) -> int:
     """The rack as the planning world builds it (floor, walls between and around the holes)."""
     from tube_planner_daemon.planning_world import rack_boxes
@@ -278,9 +254,9 @@ class FootprintFilter:
     def __init__(self, layout, footprints: Mapping[str, GripperFootprint]) -> None:
         self.layout = layout
         index = {h: i for i, h in enumerate(layout.holes) if h is not None}
-        # per padded index: its footprint and [(neighbour index, {type byte: {type byte: mask}})]
-        self._fp: dict[int, GripperFootprint] = {}
-        self._nb: dict[int, tuple[tuple[int, dict[int, int], ...], ...]] = {}
+        # per padded index: the neighbours that can block grasps there, and per type byte of the
+        # grasped tube [(neighbour index, {neighbour type byte: blocked mask})]
+        self._near: dict[int, tuple[int, ...]] = {}
         self._tab: dict[int, dict[int, tuple[int, tuple[int, ...]]]] = {}
         self._nbk: dict[int, dict[int, tuple[tuple[int, dict[int, int]], ...]]] = {}
         self._last_pick: tuple[int, bytes, int, int] = (-1, b"", 0, 0)  # the search asks for one pick, many places
@@ -290,8 +266,8 @@ class FootprintFilter:
             if h is None or h.rack not in footprints:
                 continue
             fp = footprints[h.rack]
-            self._fp[i] = fp
-            entries = []
+            byk: dict[int, list[tuple[int, dict[int, int]]]] = {}
+            near = []
             for dr in range(-WINDOW, WINDOW + 1):
                 for dc in range(-WINDOW, WINDOW + 1):
                     if (dr, dc) == (0, 0):
@@ -299,19 +275,15 @@ class FootprintFilter:
                     j = index.get(type(h)(h.rack, h.row + dr, h.col + dc))
                     if j is None:
                         continue
-                    # type byte of the grasped tube -> type byte of the neighbour -> blocked mask
-                    per = {}
+                    blocks = False
                     for ch, t in fp.tables.items():
                         m = {ord(o): v for o, v in t.blocked.get((dr, dc), {}).items()}
                         if m:
-                            per[ord(ch)] = m
-                    if per:
-                        entries.append((j, per))
-            self._nb[i] = tuple(entries)
-            byk: dict[int, list[tuple[int, dict[int, int]]]] = {}
-            for j, per in entries:
-                for k, m in per.items():
-                    byk.setdefault(k, []).append((j, m))
+                            byk.setdefault(ord(ch), []).append((j, m))
+                            blocks = True
+                    if blocks:
+                        near.append(j)
+            self._near[i] = tuple(near)
             self._nbk[i] = {k: tuple(v) for k, v in byk.items()}
             self._tab[i] = {ord(ch): (t.valid, t.ring_masks) for ch, t in fp.tables.items()}
 
@@ -367,7 +339,7 @@ class FootprintFilter:
 
     def neighbours(self, i: int) -> tuple[int, ...]:
         """Padded indices of the holes whose tubes can block grasps at ``i`` (and vice versa)."""
-        return tuple(j for j, _ in self._nb.get(i, ()))
+        return self._near.get(i, ())
 
     def pick_ok(self, cells: bytes, s: int) -> bool:
         """True unless every grasp of the tube at ``s`` is blocked by its neighbours."""
@@ -401,11 +373,11 @@ class FootprintFilter:
             return []
         valid = tab[k][0]
         scored = []
-        for j, per in self._nb[s]:
+        for j, per in self._nbk[s].get(k, ()):
             b = cells[j]
             if b == _EMPTY:
                 continue
-            own = per.get(k, {}).get(b, 0) & valid
+            own = per.get(b, 0) & valid
             if not own:
                 continue
             frees = self.free(cells, s, k, skip=j) != 0
