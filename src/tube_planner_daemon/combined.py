@@ -27,8 +27,8 @@ from tube_common.config import TubeType
 from tube_common.errors import StateError
 from tube_common.plan import Arm, GraspSpec, GripperStep, HoleRef, JointPathStep, MovePlan, Step, move_plan_to_dict
 from tube_planner_daemon.exploration import ExplorationRecord
-from tube_planner_daemon.footprint import (FootprintFilter, FootprintWeightMap, GripperFootprint, footprint_for,
-                                           packing_limit)
+from tube_planner_daemon.footprint import FootprintFilter, GripperFootprint, footprint_for, packing_limit
+from tube_planner_daemon.footprint_task import frozen_misplaced, plan_footprint_task
 from tube_planner_daemon.grasp_reasoning import ConfigPair, GraspReasoning, grip_width_m, reason_grasps
 from tube_planner_daemon.grasps import GraspCandidate, T_tube_tcp, load_grasp_table
 from tube_planner_daemon.kinematics import ArmKinematics, load_arm_kinematics
@@ -454,8 +454,10 @@ class CombinedPlanner:
                 return (not lay.admits(i, ch), -far)
             for dst in sorted(empties, key=key):
                 cand = TaskMove(ch, blocker, dst)
-                if float(np.linalg.norm(self.world.hole_pose(dst)[:2, 3] - src_xy)) < 0.045 or not is_legal(state, cand):
+                if float(np.linalg.norm(self.world.hole_pose(dst)[:2, 3] - src_xy)) < 0.045:
                     continue
+                if filt is None and not is_legal(state, cand):
+                    continue  # without the footprint, the simple filters at least
                 if filt is not None:
                     b, d = lay.index(blocker), lay.index(dst)
                     if not filt.move_ok(state.cells, b, d):
@@ -488,7 +490,7 @@ class CombinedPlanner:
             if hole is None or cells[d] != ord(".") or d == s or hole == move.dst:
                 continue
             cand = TaskMove(move.tube_type, move.src, hole)
-            if not filt.move_ok(cells, s, d) or not is_legal(state, cand):
+            if not filt.move_ok(cells, s, d):
                 continue
             after = state.apply(cand).cells
             newly_blocked = 0
@@ -580,6 +582,12 @@ class CombinedPlanner:
                                   tuple(gr_times), tuple(mp_times), tuple(reasonings))
 
         if filt is not None:
+            frozen = frozen_misplaced(filt, state)
+            if frozen:
+                names = ", ".join(str(state.layout.holes[i]) for i in frozen)
+                return result("infeasible",
+                              f"the gripper can never pick the tubes at {names}: each has every grasp blocked by "
+                              f"the others, so none can be picked first, and a misplaced one is among them")
             limit = packing_limit(filt, state)
             if limit is not None:
                 ch, n, holes, most = limit
@@ -603,8 +611,9 @@ class CombinedPlanner:
                 # First with the gripper's footprint as a filter; the plain filters when that fails
                 # (and the footprint again only once a few more moves are planned: a smaller problem).
                 next_footprint_tp = len(moves) + _FOOTPRINT_RETRY_MOVES
-                tp = plan_task(state, weight_map=FootprintWeightMap(self.footprints, local),
-                               timeout_s=min(eff.footprint_task_timeout_s, max(0.05, eff.total_timeout_s - elapsed)))
+                tp = plan_footprint_task(state, filt, weight_map=local,
+                                         timeout_s=min(eff.footprint_task_timeout_s,
+                                                       max(0.05, eff.total_timeout_s - elapsed)))
                 expanded += tp.expanded
                 record.task_plan(tp.status.value, tp.time_s, n_moves=tp.n_moves, expanded=tp.expanded,
                                  reason=tp.reason, weight_map_records=len(local), footprint=True)

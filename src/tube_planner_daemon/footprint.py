@@ -39,7 +39,8 @@ from tube_planner_daemon.kinematics import urdf_origin
 from tube_planner_daemon.task.weights import WeightMap
 from tube_planner_daemon.transforms import matrix_to_quaternion_xyzw, matrix_to_rpy, translation
 
-__all__ = ["GripperFootprint", "FootprintFilter", "FootprintWeightMap", "footprint_for", "gripper_urdf", "packing_limit", "WINDOW"]
+__all__ = ["GripperFootprint", "FootprintFilter", "FootprintWeightMap", "footprint_for", "frozen_tubes", "gripper_urdf",
+           "packing_limit", "WINDOW"]
 
 #: Offsets (rows, columns) examined around a hole: -WINDOW .. WINDOW each way.
 WINDOW = 3
@@ -364,10 +365,19 @@ class FootprintFilter:
             return True
         return bool(rs & self.rings(d, k, fd))
 
+    def blocking(self, i: int, k: int) -> tuple[tuple[int, Mapping[int, int]], ...]:
+        """The neighbours that can block grasps of a type-byte ``k`` tube at ``i``: (padded index,
+        {neighbour type byte: grasps it blocks})."""
+        return self._nbk.get(i, {}).get(k, ())
+
     def blockers(self, cells: bytes, s: int) -> list[int]:
         """Neighbours of ``s`` that block grasps of its tube, best to move first: those whose removal
         alone frees a grasp, then by the number of grasps each blocks."""
-        k = cells[s]
+        return self.place_blockers(cells, s, cells[s])
+
+    def place_blockers(self, cells: bytes, s: int, k: int) -> list[int]:
+        """Neighbours of ``s`` that block grasps of a type-byte ``k`` tube there, ordered as
+        :meth:`blockers`."""
         tab = self._tab.get(s)
         if tab is None or k not in tab:
             return []
@@ -400,6 +410,44 @@ def footprint_for(urdf_path: Path, rack_type: RackType, tube_types: Mapping[str,
         _CACHE[key] = fp
     return fp
 
+
+
+def frozen_tubes(filt: FootprintFilter, cells: bytes) -> list[int]:
+    """Tubes that can never be picked: each has every grasp blocked by the others of the set.
+
+    Starting from every tube, a tube that has a free grasp when only the remaining tubes stand
+    is taken out (optimistically: it may leave); what is left when none can be taken out is
+    frozen -- whatever the other tubes do, no tube of the set is ever picked first. Holes
+    without a footprint table are not examined.
+
+    Args:
+        filt: the footprint filter of the layout.
+        cells: the state's padded cells.
+
+    Returns:
+        Padded indices of the frozen tubes (empty if none).
+    """
+    work = bytearray(cells)
+    live = [i for i, b in enumerate(cells) if b != _EMPTY and filt.free(cells, i, b) == 0]
+    if not live:
+        return []
+    for i, b in enumerate(cells):
+        if b != _EMPTY and i not in live:
+            work[i] = _EMPTY
+    # the tubes that start free were taken out above; iterate for the rest
+    changed = True
+    while changed and live:
+        changed = False
+        frozen = bytes(work)
+        keep = []
+        for i in live:
+            if filt.free(frozen, i, work[i]) != 0:
+                work[i] = _EMPTY
+                changed = True
+            else:
+                keep.append(i)
+        live = keep
+    return live
 
 
 def packing_limit(filt: FootprintFilter, state, max_states: int = 20000) -> tuple[str, int, int, int] | None:
