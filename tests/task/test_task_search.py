@@ -238,3 +238,26 @@ def test_crowded_rack_where_plain_hill_climbing_gets_stuck_is_solved_by_escapes(
     res = plan_task(p, timeout_s=120.0)
     assert res.solved and res.n_moves >= res.lower_bound == 25
     assert replay(s, res.moves).is_solved()
+
+
+
+def test_refine_shortens_the_plan_and_keeps_it_valid(monkeypatch):
+    # a 30-tube instance of the benchmark (alternating columns): the first plan makes detours
+    from tube_planner_daemon.task import search
+
+    p = problem((
+        "main",
+        "332.1.323./.2.31..31./..3.2..322/.3.23..1.3/.1.1232121",
+        "1231231231/1231231231/1231231231/1231231231/1231231231",
+    ))
+    start = TaskState.from_problem(p)
+    refined = plan_task(p, timeout_s=60)
+    with monkeypatch.context() as mp:
+        mp.setattr(search, "_REFINE_MIN", 0)
+        mp.setattr(search, "_REFINE_FACTOR", 0.0)
+        first = plan_task(p, timeout_s=60)
+    for res in (first, refined):
+        assert res.status is TaskStatus.SOLVED
+        assert replay(start, res.moves).is_solved()
+    assert start.misplaced() <= refined.n_moves < first.n_moves
+    assert refined.expanded > first.expanded

@@ -36,6 +36,7 @@ from typing import Any, Mapping
 
 from tube_common.errors import ProblemFormatError
 from tube_common.problem import Problem, TYPE_CHARS
+from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.fill import fill_shortfall
 from tube_planner_daemon.task.frozen import frozen_problem
 from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, accessible_mask
@@ -598,6 +599,10 @@ class _EscapeOver(Exception):
     """The share of the time budget for escaping plateaus is spent (internal control flow)."""
 
 
+class _RefineOver(Exception):
+    """The budget of the plan refinement is spent (internal control flow)."""
+
+
 def _search_fast(
     start: TaskState,
     wm: WeightMap,
@@ -651,6 +656,8 @@ def _search_fast(
     # admissible bound of the start: one more than lb when no misplaced tube can go home now
     _, kids = exp.children(start.cells)
     bound = lb if any(m1 < lb for _, _, _, m1, _ in kids) else lb + 1
+    # right tubes that every plan must move (bounds.py): a stronger admissible bound
+    bound = max(bound, plan_lower_bound(start))
     best: list[tuple[int, int]] | None = None
     # where hill-climbing got stuck with the fewest misplaced tubes: (m, prefix of moves, cells)
     stuck: list[tuple[int, list[tuple[int, int]], bytes]] = []
@@ -739,6 +746,8 @@ def _search_fast(
         )
     if len(pairs) > bound:
         pairs = _shorten(start, exp, pairs)
+    if len(pairs) > bound:
+        pairs = _refine(start, exp, pairs, bound, counts, deadline=deadline, budget=budget, t0=t0, timeout_s=timeout_s)
     moves = _plan_moves(start, pairs)
     proved = len(moves) <= bound
     elapsed = time.monotonic() - t0
@@ -1022,3 +1031,86 @@ def _best_first(  # type: ignore[no-untyped-def]
             counter += 1
             heappush(heap, (g1 + w * guide, m1, -counter, idx))
     return None
+
+
+_REFINE_FACTOR = 2.0  #: refinement may spend this many times the expansions that found the plan
+_REFINE_MIN = 400  #: ... but at least this many expansions
+_REFINE_SHARE = 0.5  #: ... and it stops at this share of the time budget
+_REFINE_NOISE = 1.5  #: refinement climbs: random value added to the guide, uniform in [0, this)
+
+
+def _replay_cells(start: TaskState, pairs: list[tuple[int, int]]) -> list[bytes]:
+    """The cells of every state along a plan, ``start`` first (``len(pairs) + 1`` entries)."""
+    out = [start.cells]
+    c = bytearray(start.cells)
+    for s, d in pairs:
+        c[d], c[s] = c[s], _EMPTY_B
+        out.append(bytes(c))
+    return out
+
+
+def _refine(
+    start: TaskState,
+    exp: _Expander,
+    pairs: list[tuple[int, int]],
+    bound: int,
+    counts: dict[str, int],
+    *,
+    deadline: float,
+    budget: int,
+    t0: float,
+    timeout_s: float,
+) -> list[tuple[int, int]]:
+    """Anytime improvement of a valid plan (large-neighbourhood search in plan space).
+
+    Repeatedly cut the plan after a state from which it still makes detours (its remaining
+    length exceeds the misplaced count there), climb again from that state with seeded
+    noise on the guide, and splice the new suffix in when it is shorter; every splice is
+    shortened by :func:`_shorten` and checked by replay. Runs within
+    :data:`_REFINE_FACTOR` times the expansions spent so far (at least
+    :data:`_REFINE_MIN`; budgets in expansions keep results independent of the machine's
+    load) and at most until :data:`_REFINE_SHARE` of the time budget, the deadline or
+    ``max_expanded``; stops early when the plan reaches the admissible ``bound``.
+
+    Returns:
+        The shortest valid plan found (``pairs`` itself when nothing shorter was found).
+    """
+    lay_admit = exp.admit
+    limit = counts["expanded"] + max(_REFINE_MIN, int(_REFINE_FACTOR * counts["expanded"]))
+    until = min(deadline, t0 + _REFINE_SHARE * timeout_s)
+    rng = random.Random(len(pairs) * 7919 + bound)
+
+    def tick() -> None:
+        counts["expanded"] += 1
+        if counts["expanded"] > limit or (budget >= 0 and counts["expanded"] > budget):
+            raise _RefineOver
+        if counts["expanded"] % 16 == 0 and time.monotonic() > until:
+            raise _RefineOver
+
+    def misplaced(cells: bytes) -> int:
+        return sum(1 for i, b in enumerate(cells) if b != _EMPTY_B and not lay_admit[b] >> i & 1)
+
+    best = pairs
+    try:
+        while len(best) > bound:
+            states = _replay_cells(start, best)
+            n = len(best)
+            # cut points: states whose remaining plan makes at least one detour
+            cuts = [i for i in range(n) if n - i > misplaced(states[i])]
+            if not cuts:
+                break
+            i = rng.choice(cuts)
+            here = TaskState(start.layout, states[i])
+            suffix = _hill_climb(
+                here, exp, tick, counts, rng=rng, noise=_REFINE_NOISE,
+                beam=_RESTART_BEAM, max_depth=_RESTART_DEPTH, max_moves=n - i, deep=False,
+            )
+            if suffix is None or i + len(suffix) >= n:
+                continue
+            cand = best[:i] + suffix
+            if not _valid_plan(start, exp, cand):
+                continue
+            best = _shorten(start, exp, cand)
+    except _RefineOver:
+        pass
+    return best

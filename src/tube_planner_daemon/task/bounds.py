@@ -1,0 +1,122 @@
+"""A stronger admissible lower bound on the plan length: correctly standing tubes that must move.
+
+The plan format's ``lower_bound`` is the number of misplaced tubes ``m``: each of them
+moves at least once. A tube standing *right* at the start that moves at all costs at least
+one more move, so ``m + |T|`` is a lower bound for every plan that moves the right tubes
+``T``. Which right tubes must move follows from the pick filter: a misplaced tube ``X``
+that cannot be picked now can be picked only when one of its filter patterns is entirely
+empty, and a pattern holding right tubes ``R_p`` is empty only after every tube of ``R_p``
+has moved (misplaced tubes in the pattern move anyway, so they cost nothing extra). So
+every plan moves a set ``T`` that contains, for each such ``X``, some ``R_p`` of one of
+its patterns; the smallest such ``T`` (an exact hitting search, :func:`blocker_bound`)
+gives ``m + |T|``, and the proof only uses the start state, so it holds with any weight
+map (records only remove moves).
+
+The fast mode uses it to stop refining once a plan reaches it and to claim ``optimal``
+where a plan is exactly that long; ``bench/task_planner.py`` reports plan lengths against
+it as well as against ``m``.
+"""
+
+from __future__ import annotations
+
+from tube_planner_daemon.task.state import PATTERNS, TaskState, accessible_mask
+
+__all__ = ["blocker_bound", "blocker_constraints", "plan_lower_bound"]
+
+_EMPTY_B = ord(".")
+_MAX_NODES = 20_000  #: branch-and-bound nodes before the bound settles for what it proved
+
+
+def blocker_constraints(state: TaskState) -> list[tuple[int, ...]]:
+    """Per misplaced tube that cannot be picked now and whose every filter pattern holds a
+    right tube: the bitboards ``R_p`` of the right tubes in each of its patterns.
+
+    Some plan-wide set of moved right tubes must contain one ``R_p`` of every entry.
+    """
+    lay = state.layout
+    cells = state.cells
+    admit = lay.admit
+    stride = lay.stride
+    occ = right = 0
+    for i, b in enumerate(cells):
+        if b != _EMPTY_B:
+            bit = 1 << i
+            occ |= bit
+            if admit[b] & bit:
+                right |= bit
+    blocked = occ & ~right & ~accessible_mask(lay, occ)
+    out: list[tuple[int, ...]] = []
+    while blocked:
+        low = blocked & -blocked
+        blocked ^= low
+        x = low.bit_length() - 1
+        options = []
+        for offsets in PATTERNS.values():
+            mask = 0
+            for dr, dc in offsets:
+                j = x + dr * stride + dc
+                if lay.holes[j] is not None:
+                    mask |= 1 << j
+            options.append(mask & right)
+        if all(options):
+            out.append(tuple(sorted(set(options), key=lambda o: (o.bit_count(), o))))
+    return out
+
+
+def blocker_bound(state: TaskState, max_nodes: int = _MAX_NODES) -> int:
+    """Fewest right tubes that every plan from ``state`` must move (a lower bound on the
+    extra moves beyond the misplaced count).
+
+    Exact branch and bound over :func:`blocker_constraints`: take an entry not yet covered,
+    branch on which of its patterns gets cleared. If ``max_nodes`` are spent before the
+    search closes, the largest size proved insufficient plus one is returned (still a
+    valid lower bound).
+    """
+    cons = blocker_constraints(state)
+    if not cons:
+        return 0
+    nodes = 0
+
+    def feasible(chosen: int, k: int) -> bool:
+        """True if some superset of ``chosen`` with at most ``k`` tubes covers every entry."""
+        nonlocal nodes
+        nodes += 1
+        if nodes > max_nodes:
+            raise _Spent
+        if chosen.bit_count() > k:
+            return False
+        pending = None
+        for opts in cons:
+            if not any(o & ~chosen == 0 for o in opts):
+                # the entry with the fewest options left to branch on
+                if pending is None or len(opts) < len(pending):
+                    pending = opts
+        if pending is None:
+            return True
+        for o in pending:
+            if (chosen | o).bit_count() <= k and feasible(chosen | o, k):
+                return True
+        return False
+
+    # each entry needs at least its cheapest option; disjoint entries add up, but a simple
+    # start is the largest cheapest option
+    k = max(min(o.bit_count() for o in opts) for opts in cons)
+    proved = k - 1  # sizes up to `proved` are known to be insufficient
+    try:
+        while not feasible(0, k):
+            proved = k
+            k += 1
+    except _Spent:
+        return proved + 1
+    return k
+
+
+def plan_lower_bound(state: TaskState) -> int:
+    """Admissible lower bound on the number of moves of any plan: the misplaced count plus
+    :func:`blocker_bound` (0 when solved)."""
+    m = state.misplaced()
+    return m + blocker_bound(state) if m else 0
+
+
+class _Spent(Exception):
+    """Node budget of the branch and bound spent (internal)."""
