@@ -5,6 +5,7 @@ holes, a goal of three column groups (``111.222.33``). Per scene: fully planned 
 re-explorations, time per move in grasp reasoning (GR) and motion planning (MP), total time.
 
     .venv/bin/python bench/combined_planner.py [--scenes 50] [--seed 1] [--timeout S] [--jsonl FILE]
+        [--no-footprint] [--feasible-only]
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ sys.path.insert(0, str(REPO / "src"))
 from tube_common.config import load_rack_types, load_tube_types  # noqa: E402
 from tube_common.problem import parse_problem  # noqa: E402
 from tube_planner_daemon.combined import CombinedPlanner  # noqa: E402
+from tube_planner_daemon.footprint import FootprintFilter, packing_limit  # noqa: E402
+from tube_planner_daemon.footprint_task import frozen_misplaced  # noqa: E402
 from tube_planner_daemon.planning_world import RackPlacement  # noqa: E402
 from tube_planner_daemon.task import TaskState  # noqa: E402
 from tube_planner_daemon.transforms import make_transform, rpy_to_matrix  # noqa: E402
@@ -56,6 +59,16 @@ def random_state(rng: np.random.Generator) -> TaskState:
     return TaskState.from_problem(parse_problem(text))
 
 
+def proved_infeasible(planner: CombinedPlanner, state: TaskState) -> str:
+    """``frozen`` or ``packing`` when the planner's proofs show ``state`` cannot be arranged, else ``""``."""
+    filt = FootprintFilter(state.layout, planner.footprints)
+    if frozen_misplaced(filt, state):
+        return "frozen"
+    if packing_limit(filt, state) is not None:
+        return "packing"
+    return ""
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=50)
@@ -63,6 +76,9 @@ def main() -> int:
     ap.add_argument("--jsonl", type=Path, default=None, help="also write one JSON line per scene")
     ap.add_argument("--timeout", type=float, default=None, help="per-scene budget [s] (planner.yaml's by default)")
     ap.add_argument("--no-footprint", action="store_true", help="plan without the gripper's footprint filter (for comparison)")
+    ap.add_argument("--feasible-only", action="store_true",
+                    help="replace every drawn scene that is proved infeasible (a frozen cluster, a goal region "
+                         "the gripper cannot fill) by the next draw, until --scenes remain")
     args = ap.parse_args()
     tt = load_tube_types()
     types = {ch: tt[name] for ch, name in TYPES.items()}
@@ -77,8 +93,15 @@ def main() -> int:
             planner.cfg = dataclasses.replace(planner.cfg, effort=eff)
         if args.no_footprint:
             planner.footprints = {}
+        replaced: list[str] = []
         for i in range(args.scenes):
             state = random_state(rng)
+            while args.feasible_only:
+                why = proved_infeasible(planner, state)
+                if not why:
+                    break
+                replaced.append(why)
+                state = random_state(rng)
             t0 = time.perf_counter()
             res = planner.plan(state)
             total = time.perf_counter() - t0
@@ -112,6 +135,11 @@ def main() -> int:
           f"{platform.node()} ({platform.processor() or platform.machine()}, Python {platform.python_version()}), "
           f"{args.scenes} scenes, seed {args.seed}, budget {planner.cfg.effort.total_timeout_s:.0f} s per scene"
           f"{', without the footprint filter' if args.no_footprint else ''}, load average {os.getloadavg()[0]:.1f}")
+    if args.feasible_only:
+        frozen = sum(1 for w in replaced if w == "frozen")
+        print(f"\nScenes drawn: {args.scenes + len(replaced)}; {len(replaced)} proved infeasible before planning and "
+              f"replaced by the next draw ({frozen} with a frozen cluster of tubes, {len(replaced) - frozen} with a goal "
+              "region the gripper cannot fill).")
     print()
     print("| metric | value |")
     print("|---|---|")

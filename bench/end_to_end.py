@@ -15,7 +15,8 @@ simulator's ground truth. Prints two markdown tables:
 Scenes: one 5x10 rack at the default pose, ``n`` tubes of 3 types at random holes (seeded), goal
 ``default`` (two columns per type: 10 holes each), at most 8 tubes per type: the gripper cannot
 fill two neighbouring columns completely (its fingers need free neighbours; the planner proves
-9 or 10 infeasible), so every scene here can be arranged.
+9 or 10 infeasible). Scenes the planner proves infeasible before planning (tubes standing in a
+cluster where each blocks every grasp of the others) are replaced by the next draw, and counted.
 """
 
 from __future__ import annotations
@@ -66,6 +67,37 @@ def make_scene(seed: int, n_tubes: int) -> str:
     }, sort_keys=False)
 
 
+class Screen:
+    """The planner's proofs (a frozen cluster of tubes, a goal region the gripper cannot fill), run
+    before a scene is arranged so that the success rate counts only scenes that can be arranged."""
+
+    def __init__(self) -> None:
+        from tube_common.config import load_rack_types, load_tube_types
+        from tube_planner_daemon.footprint import footprint_for
+        from tube_planner_daemon.grasps import load_grasp_table
+        from tube_planner_daemon.planner_config import load_planner_config
+        from tube_planner_daemon.planning_world import load_cell_config
+
+        tt = load_tube_types()
+        types = {ch: tt[name] for ch, name in TYPES.items()}
+        grasps = {ch: load_grasp_table(t.name) for ch, t in types.items()}
+        self.fp = footprint_for(load_cell_config().urdf_path, load_rack_types()["rack_5x10"], types, grasps,
+                                load_planner_config().motion.penetration_tolerance_m)
+
+    def why_not(self, scene_text: str) -> str:
+        """Empty if no proof says the scene cannot be arranged, else the proof's name."""
+        from tube_common.problem import parse_problem
+        from tube_planner_daemon.footprint import FootprintFilter, packing_limit
+        from tube_planner_daemon.footprint_task import frozen_misplaced
+        from tube_planner_daemon.task import TaskState
+
+        state = TaskState.from_problem(parse_problem(scene_text))
+        filt = FootprintFilter(state.layout, {"main": self.fp})
+        if frozen_misplaced(filt, state):
+            return "frozen"
+        return "packing" if packing_limit(filt, state) is not None else ""
+
+
 def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = None, arm_policy: str = "both") -> dict:
     work.mkdir(parents=True, exist_ok=True)
     scene = work / "scene.yaml"
@@ -114,9 +146,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench/end_to_end.py: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, work in {root}", flush=True)
 
     rows = []
+    screen = Screen() if args.scenes else None
+    replaced = 0
     for i in range(args.scenes):
         n = int(np.linspace(args.min_tubes, args.max_tubes, max(args.scenes, 2))[i]) if args.scenes > 1 else args.min_tubes
-        r = run_once(make_scene(args.seed + i, n), root / f"scene{i}", arm_policy=args.arm_policy)
+        seed = args.seed + i
+        text = make_scene(seed, n)
+        while screen is not None and screen.why_not(text):
+            replaced += 1
+            seed += 100000  # the next draw of the same size
+            text = make_scene(seed, n)
+        r = run_once(text, root / f"scene{i}", arm_policy=args.arm_policy)
         rows.append(r)
         print(f"  scene {i}: {n} tubes: {'ok' if r['arranged'] else 'FAILED'} {r['n_moves']} moves, "
               f"{r['n_replans']} re-plans, {r['wall_s']:.0f} s (recognising {r['recognising_s']:.0f} s, planning "
@@ -125,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
         ok = [r for r in rows if r["arranged"]]
         tph = [3600.0 * r["n_moves"] / r["wall_s"] for r in ok if r["n_moves"]]
         share = [r["planning_s"] / r["wall_s"] for r in ok]
+        print(f"\n{replaced} drawn scene(s) proved infeasible by the planner (a frozen cluster of tubes or a goal region "
+              "the gripper cannot fill) were replaced by the next draw of the same size.")
         print("\n| scenes | tubes | arm policy | arranged (ground truth) | moves median | re-plans median | tubes/hour median | planning share median |")
         print("|---|---|---|---|---|---|---|---|")
         print(f"| {len(rows)} | {args.min_tubes}-{args.max_tubes} | {args.arm_policy} | {pct(len(ok), len(rows))} | "

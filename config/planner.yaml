@@ -29,5 +29,5 @@ effort:
   seed: 7                     # seed of every random draw (IK restarts, OMPL)
   clearing_moves: true        # after a failed pick, move a tube that blocked the gripper [true|false]
   footprint_filter: true      # plan and check logical moves with the gripper's footprint table (tubes that block the gripper) [true|false]
-  footprint_task_timeout_s: 1.5   # [s] budget of the task plan with the footprint filter; the plain filters after that
+  footprint_task_timeout_s: 4.0   # [s] budget of the footprint task planner (footprint_task.py); the simple-filter task planner after that
   keep_arm: true              # both arms: try the arm that made the last move first (a switch sends the other home, ~2 s) [true|false]

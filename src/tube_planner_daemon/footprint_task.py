@@ -11,19 +11,26 @@ planner is designed for the footprint instead:
   the footprint is the gripper's exact geometry against the tubes (tested against the planning
   world), and grasp reasoning still checks the arm, IK and the table. Recorded failures (the
   weight map) are honoured as in the task planner.
-- **Focused children**: direct moves of misplaced tubes into holes their goal admits; for a tube
-  whose grasps are all blocked, moves of its blockers (to their own goal or to a buffer hole);
-  for a goal region that has too few placeable holes left, moves of the tubes that block them;
-  buffer moves only for tubes that have no direct move. Buffer holes are ranked by the harm a
-  tube there would do (grasps it blocks of misplaced tubes and of needed goal holes).
-- **Guide**: misplaced tubes, plus one for each blocked misplaced tube that no misplaced
-  neighbour's departure frees, plus the shortfall of each goal region: how many of the type's
+- **Focused children**: direct moves of misplaced tubes into holes their goal admits (the least
+  harmful few); for a tube whose grasps are all blocked, moves of its blockers (to their own goal
+  away from it, or to a buffer hole); for a goal region with too few placeable holes left, moves
+  of the tubes that block them; buffer moves only for tubes that have no direct move. Buffer
+  holes are ranked by the harm a tube there would do (grasps it takes from misplaced tubes and
+  from needed goal holes, another blocker next to a blocked tube).
+- **Dig sequences** as single steps: for a blocked misplaced tube, its blockers moved out of the
+  way one by one (a blocked blocker dug out first, two levels deep), then the tube into its goal
+  -- the temporary placements that crowded racks need, found without a plateau search.
+- **Guide**: misplaced tubes; for each blocked misplaced tube, the moves needed before it can
+  be picked (two per placed neighbour that must make way: out and back; one per blocked
+  misplaced neighbour); twice the shortfall of each goal region: how many of the type's
   misplaced tubes cannot be put in, in any order, given the tubes already placed (a small
-  search over fill orders, memoised on the region's surroundings -- the fill order matters:
-  a hole between two placed tubes may have no grasp left).
+  search over fill orders, memoised on the region's surroundings -- a hole between two placed
+  tubes may have no grasp left). A state with a misplaced tube in a frozen cluster
+  (:func:`footprint.frozen_tubes`) is a dead end.
 - **Search**: greedy best-first on ``g + W * guide`` with deferred evaluation (children are
-  queued with their parent's guide and evaluated when taken), closed set on the state. Complete
-  over the focused moves; a spent budget is ``timeout``.
+  queued with their parent's guide and evaluated when taken), closed set on the state; two
+  variants of the tie-breaks in turn (:data:`VARIANTS`). A spent budget is ``timeout``;
+  ``infeasible`` is a proof only before the search (a frozen cluster with a misplaced tube).
 
 Pure: no ROS, no pybullet (the footprint tables are built elsewhere).
 """
@@ -32,6 +39,7 @@ from __future__ import annotations
 
 import heapq
 import time
+from dataclasses import replace
 from typing import Mapping
 
 from tube_planner_daemon.footprint import FootprintFilter, frozen_tubes
@@ -39,18 +47,25 @@ from tube_planner_daemon.task.search import TaskPlanResult, TaskStatus, capacity
 from tube_planner_daemon.task.state import TaskMove, TaskState
 from tube_planner_daemon.task.weights import WeightMap
 
-__all__ = ["plan_footprint_task", "frozen_misplaced", "WEIGHT"]
+__all__ = ["plan_footprint_task", "frozen_misplaced", "VARIANTS"]
 
-WEIGHT = 3.0  #: priority g + WEIGHT * guide
+#: (weight W of the guide in the priority g + W * guide, harm of one more blocker next to a blocked
+#: tube, guide cost of a placed tube that must make way): tried in turn, each with a share of the
+#: budget. Greedy search is sensitive to its tie-breaks: a scene where one variant buries a tube
+#: the other usually plans at once (on 137 random scenes, 5 s each: 136 and 134 solved alone,
+#: with different failures).
+VARIANTS = ((3.0, 0.6, 2), (3.0, 0.0, 2))
+_SHARES = (1 / 2, 1.0)  #: each variant's share of the budget left when it starts
 DEAD = 1 << 20  #: the guide of a state from which the goal cannot be reached
 _EMPTY = ord(".")
 _BUFFERS = 3  #: buffer holes tried per tube that needs one
+_DIRECT = 6  #: goal holes tried per tube (the least harmful)
 _BLOCKERS = 3  #: blockers moved per blocked tube or hole
 _PACK_STATES = 3000  #: fill orders examined per region before the shortfall counts as zero
 _CHECK_EVERY = 32
 _MEMO_STATES = 4096  #: states whose grasp masks are memoised (cleared when full)
 _DIG_DEPTH = 2  #: dig sequences: blockers of blockers ... this many levels down
-_DIG_REMOVALS = 4
+_DIG_REMOVALS = 8
 _DIG_TUBES = 4  #: dig sequences per state, for the blocked tubes cheapest to free  #: ... and at most this many blockers removed per tube
 
 
@@ -62,8 +77,13 @@ def _bits(x: int):
 
 
 class _Planner:
-    def __init__(self, start: TaskState, filt: FootprintFilter, records: WeightMap | None) -> None:
+    def __init__(self, start: TaskState, filt: FootprintFilter, records: WeightMap | None,
+                 weight: float = VARIANTS[0][0], stuck_harm: float = VARIANTS[0][1], placed_dig: int = VARIANTS[0][2],
+                 pack_memo: dict[tuple, int] | None = None) -> None:
         self.filt = filt
+        self.weight = weight
+        self.stuck_harm = stuck_harm
+        self.placed_dig = placed_dig
         lay = start.layout
         self.layout = lay
         self.real = [i for i, h in enumerate(lay.holes) if h is not None]
@@ -86,7 +106,7 @@ class _Planner:
             for t in types:
                 for d, per in filt.blocking(j, t):
                     self.influence.setdefault(d, []).append((j, t, per))
-        self.pack_memo: dict[tuple, int] = {}
+        self.pack_memo: dict[tuple, int] = pack_memo if pack_memo is not None else {}
         self._near_cache: dict[int, frozenset[int]] = {}
         self._free_memo: dict[bytes, dict] = {}
         self.evals: dict[bytes, tuple] = {}
@@ -160,7 +180,9 @@ class _Planner:
             if filt.free(bytes(work), i, b) != 0:
                 break
             work[j] = _EMPTY
-            cost += 1
+            # a placed tube leaves and (usually) comes back: two moves; a blocked misplaced one
+            # moves anyway, but first
+            cost += self.placed_dig if admit[cells[j]] >> j & 1 else 1
         return cost
 
     def shortfall(self, cells: bytes, k: int, n: int) -> int:
@@ -266,6 +288,8 @@ class _Planner:
                     out += 3.0
                 elif f > 0:
                     out += (f & m).bit_count() / 108.0
+                elif f == 0:
+                    out += self.stuck_harm  # one more tube to clear before a blocked tube can leave
             elif b == _EMPTY and need.get(t) and self.goal[t] >> j & 1:
                 f = filt.free(cells, j, t)
                 if f > 0 and f & ~m == 0:
@@ -291,8 +315,6 @@ class _Planner:
             if cells[d] != _EMPTY or d == j:
                 continue
             in_goal = bool(own >> d & 1)
-            if placed and in_goal:
-                continue  # a placed tube moving within its goal region: not a way out
             if not self.movable(cells, j, d):
                 continue
             if any(d in self._near_set(t) for t in protect):
@@ -301,6 +323,9 @@ class _Planner:
                        if d in self._near_set(t)):
                     continue
             (goal_holes if in_goal else buffer_holes).append(d)
+        if placed:
+            # a placed tube stays in its goal region only where it blocks nothing that matters
+            goal_holes = [d for d in goal_holes if self.harm(cells, d, k, need) == 0.0]
         pool = goal_holes or buffer_holes
         if not pool:
             return None
@@ -384,22 +409,24 @@ class _Planner:
                 out.setdefault((s, d), 1.0 + hm)
 
         def relocate(j: int, freeing: int) -> None:
-            """Moves of tube ``j`` (a blocker of ``freeing``) to its goal or a buffer."""
+            """Moves of tube ``j`` (a blocker of ``freeing``) to its goal or a buffer, away from
+            ``freeing``."""
+            near = self._near_set(freeing)
             k = cells[j]
             own = self.goal[k]
-            for d in empties:
-                if own >> d & 1 and (j, d) not in out and self.movable(cells, j, d):
-                    out[(j, d)] = 0.5 + self.harm(cells, d, k, need)
+            direct = sorted((self.harm(cells, d, k, need), d) for d in empties
+                            if own >> d & 1 and d not in near and self.movable(cells, j, d))
+            for hm, d in direct[:_DIRECT]:
+                out.setdefault((j, d), 0.5 + hm)
             buffers(j)
 
         for s in free_mis:
             k = cells[s]
             own = self.goal[k]
-            direct = False
-            for d in empties:
-                if own >> d & 1 and self.movable(cells, s, d):
-                    out[(s, d)] = self.harm(cells, d, k, need)
-                    direct = True
+            direct = sorted((self.harm(cells, d, k, need), d) for d in empties
+                            if own >> d & 1 and self.movable(cells, s, d))
+            for hm, d in direct[:_DIRECT]:
+                out[(s, d)] = hm
             if not direct:
                 buffers(s)
         for s in stuck:
@@ -435,7 +462,8 @@ class _Planner:
         cells0 = start.cells
         h0 = self.evaluate(cells0)[0]
         tie = 0
-        open_: list = [(WEIGHT * h0, h0, 0.0, tie, cells0, 0, True)]
+        W = self.weight
+        open_: list = [(W * h0, h0, 0.0, tie, cells0, 0, True)]
         parent: dict[bytes, tuple[bytes, tuple[tuple[int, int, int], ...]] | None] = {cells0: None}
         best_g: dict[bytes, int] = {cells0: 0}
         closed: set[bytes] = set()
@@ -449,7 +477,7 @@ class _Planner:
                 hr = self.evaluate(cells)[0]
                 if hr > h:
                     tie += 1
-                    heapq.heappush(open_, (g + WEIGHT * hr, hr, 0.0, tie, cells, g, True))
+                    heapq.heappush(open_, (g + W * hr, hr, 0.0, tie, cells, g, True))
                     continue
             ev = self.evaluate(cells)
             if ev[0] >= DEAD:
@@ -496,7 +524,7 @@ class _Planner:
                 if known is not None:
                     he = known[0]
                 tie += 1
-                heapq.heappush(open_, (gc + WEIGHT * he, he, tb, tie, c, gc, known is not None))
+                heapq.heappush(open_, (gc + W * he, he, tb, tie, c, gc, known is not None))
         return TaskPlanResult(TaskStatus.INFEASIBLE, "no sequence of moves the gripper's footprint allows reaches the "
                               f"goal ({expanded} states expanded)", (), 0, lb, False, expanded, time.monotonic() - t0)
 
@@ -537,7 +565,25 @@ def plan_footprint_task(
         return TaskPlanResult(TaskStatus.INFEASIBLE, f"the tubes at {names} can never be picked: every grasp of each "
                               "is blocked by tubes of the same cluster, which cannot be picked either", (), 0, lb,
                               False, 0, time.monotonic() - t0)
-    return _Planner(state, filt, weight_map).search(state, t0, timeout_s, max_expanded)
+    memo: dict[tuple, int] = {}
+    expanded = 0
+    res = None
+    for (w, stuck, dig), share in zip(VARIANTS, _SHARES):
+        left = timeout_s - (time.monotonic() - t0)
+        if left <= 0:
+            break
+        budget = None if max_expanded is None else max(1, (max_expanded - expanded) * share)
+        planner = _Planner(state, filt, weight_map, w, stuck, dig, memo)
+        res = planner.search(state, time.monotonic(), left * share, budget)
+        expanded += res.expanded
+        if res.status is not TaskStatus.TIMEOUT:
+            break
+    assert res is not None
+    reason = res.reason
+    if res.status is TaskStatus.TIMEOUT:
+        reason = (f"footprint task search exceeded {timeout_s:g} s ({expanded} states expanded, "
+                  f"{len(VARIANTS)} variants)")
+    return replace(res, reason=reason, expanded=expanded, time_s=time.monotonic() - t0)
 
 
 def frozen_misplaced(filt: FootprintFilter, state: TaskState) -> list[int]:

@@ -122,11 +122,15 @@ def test_records_are_honoured(footprint):
     first = plan_footprint_task(state, filt, timeout_s=5.0)
     assert first.solved
     records = WeightMap()
-    records.record_move_failure(state, first.moves[0], "pick")
+    records.record_move_failure(state, first.moves[0], "place")
     again = plan_footprint_task(state, filt, weight_map=records, timeout_s=5.0)
     assert again.solved
-    assert all(m.src != first.moves[0].src for m in again.moves[:1])
+    assert again.moves[0] != first.moves[0]
     assert _replay(state, filt, again.moves, records).is_solved()
+    # a tube that can never be picked where it stands (a recorded pick failure, empty surroundings)
+    records.record_move_failure(state, first.moves[0], "pick")
+    stuck = plan_footprint_task(state, filt, weight_map=records, timeout_s=5.0)
+    assert stuck.status is TaskStatus.INFEASIBLE and not stuck.moves
 
 
 def test_bad_input_is_a_value(footprint):
