@@ -27,6 +27,8 @@ rack:
   names:                      # number of racks seen -> {rack name: anchor [x, y] in world [m]}; each rack
     1: {main: [0.40, 0.0]}    # takes the name of the nearest free anchor (config/scenes/*.yaml use these)
     2: {source: [0.345, 0.0], target: [0.455, 0.0]}
+  name_margin_m: 0.03         # [m] with several racks, the naming (sum of rack-to-anchor distances) must beat
+                              # every other naming by this much, else recognition refuses: "ambiguous rack names"
 classifier:
   model: models/tube_classifier.pt   # relative to the repository root (or absolute)
   confidence_threshold: 0.90  # [0, 1] below this a hole is unknown ('?'), never guessed

@@ -45,6 +45,7 @@ class RackFitConfig:
     reference_yaw_rad: float
     max_racks: int
     names: Mapping[int, Mapping[str, tuple[float, float]]]  # racks seen -> {name: anchor xy [m]}
+    name_margin_m: float = 0.03  # [m] the naming must beat every other naming by this much in total distance
 
 
 @dataclass(frozen=True)
@@ -158,6 +159,7 @@ def parse_vision_config(
         template_spacing_m=require_number(rk, "template_spacing_m", r, minimum=0.0002, maximum=0.005),
         icp_max_distance_m=tuple(float(d) for d in dists),
         icp_iterations=int(require_number(rk, "icp_iterations", r, minimum=1, maximum=500, integer=True)),
+        name_margin_m=require_number(rk, "name_margin_m", r, minimum=0.0, maximum=0.5),
         min_fitness=require_number(rk, "min_fitness", r, minimum=0.0, maximum=1.0),
         max_rmse_m=require_number(rk, "max_rmse_m", r, minimum=0.00001, maximum=0.01),
         symmetry_margin=require_number(rk, "symmetry_margin", r, minimum=0.0, maximum=1.0),

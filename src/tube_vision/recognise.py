@@ -14,6 +14,7 @@ Expected failures come back as a :class:`Recognition` whose ``status`` says what
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -55,6 +56,7 @@ class RecognitionStatus(str, Enum):
     NO_RACK = "no_rack"
     SEVERAL_RACKS = "several_racks"
     POOR_FIT = "poor_fit"
+    AMBIGUOUS_NAMES = "ambiguous_names"
 
 
 @dataclass(frozen=True)
@@ -62,7 +64,7 @@ class RackRecognition:
     """One recognised rack.
 
     Attributes:
-        name: rack name (``vision.rack.names``: the nearest anchor for the number of racks seen).
+        name: rack name (``vision.rack.names``: the naming nearest the anchors for the number of racks seen).
         rack_type: key of ``config/racks.yaml``.
         T_world_rack: (4, 4) pose [m], read-only.
         fit_score: ICP fitness in [0, 1]; fit_rmse_m: ICP inlier RMSE [m].
@@ -178,20 +180,30 @@ def _physically_consistent(grids: np.ndarray, idx: np.ndarray, model: TubeClassi
     return ok
 
 
-def rack_names(fits, cfg: VisionConfig) -> list[str]:
-    """Names of the fitted racks: with n racks seen, each takes the name of the nearest free
-    anchor of ``rack.names[n]`` (pairs taken in order of increasing distance)."""
+def rack_names(fits, cfg: VisionConfig) -> tuple[list[str] | None, str]:
+    """Names of the fitted racks, or (None, why) when the naming is ambiguous.
+
+    With n racks seen, the names of ``rack.names[n]`` are given so that the sum of the distances
+    between each rack's centre and its name's anchor is smallest. Another naming within
+    ``rack.name_margin_m`` of that sum makes it ambiguous: a rack standing about halfway between
+    two anchors could take either name, and a wrong name sends tubes to the wrong rack, so
+    recognition refuses instead of guessing.
+    """
     anchors = cfg.rack.names[len(fits)]
-    pairs = sorted(
-        (math.hypot(f.T_world_rack[0, 3] - xy[0], f.T_world_rack[1, 3] - xy[1]), i, name)
-        for i, f in enumerate(fits)
-        for name, xy in anchors.items()
+    names = list(anchors)
+    xy = [(float(f.T_world_rack[0, 3]), float(f.T_world_rack[1, 3])) for f in fits]
+    scored = sorted(
+        (sum(math.hypot(xy[i][0] - anchors[n][0], xy[i][1] - anchors[n][1]) for i, n in enumerate(perm)), perm)
+        for perm in itertools.permutations(names)
     )
-    out: dict[int, str] = {}
-    for _, i, name in pairs:
-        if i not in out and name not in out.values():
-            out[i] = name
-    return [out[i] for i in range(len(fits))]
+    best_cost, best = scored[0]
+    if len(scored) > 1 and scored[1][0] - best_cost < cfg.rack.name_margin_m:
+        where = ", ".join(f"({x:.3f}, {y:.3f})" for x, y in xy)
+        marks = ", ".join(f"{n} at ({a[0]:.3f}, {a[1]:.3f})" for n, a in anchors.items())
+        return None, (f"ambiguous rack names: racks at {where} m are about as near to the anchors {marks} m "
+                      f"one way as the other (within {cfg.rack.name_margin_m:.3f} m); place the racks at their "
+                      "anchors (config/vision.yaml rack.names)")
+    return list(best), ""
 
 
 def _bad(reason: str, cfg: VisionConfig) -> Recognition:
@@ -241,8 +253,11 @@ def recognise(points_sensor: np.ndarray, T_world_sensor: np.ndarray, cfg: Vision
         }[det.status]
         return Recognition(status, det.reason, tube_types=chars, timings_s={"detect": t2 - t1})
     char_of = cfg.char_of_type
+    names, why = rack_names(det.racks, cfg)
+    if names is None:
+        return Recognition(RecognitionStatus.AMBIGUOUS_NAMES, why, tube_types=chars, timings_s={"detect": t2 - t1})
     racks = []
-    for name, fit in zip(rack_names(det.racks, cfg), det.racks):
+    for name, fit in zip(names, det.racks):
         rt = fit.rack_type
         grids = hole_grids(det.points_world, fit.T_world_rack, rt, cfg.grid)
         idx, conf = model.predict(grids)

@@ -209,10 +209,18 @@ def test_rack_names_pick_the_nearest_free_anchor(vision_cfg):
     def fit(x, y):
         return RackFit(rack, make_transform((x, y, 0.0)), 1.0, 0.0, False, 1000)
 
-    assert rack_names([fit(0.30, 0.2)], vision_cfg) == ["main"]  # one rack is `main` wherever it stands
-    assert rack_names([fit(0.40, -0.10), fit(0.40, 0.13)], vision_cfg) == ["target", "source"]
-    # both nearer to `source`: the nearer one takes it, the other gets `target`
-    assert rack_names([fit(0.40, 0.02), fit(0.40, 0.10)], vision_cfg) == ["target", "source"]
+    assert rack_names([fit(0.30, 0.2)], vision_cfg) == (["main"], "")  # one rack is `main` wherever it stands
+    # anchors: source (0.345, 0), target (0.455, 0)
+    assert rack_names([fit(0.46, 0.01), fit(0.35, -0.01)], vision_cfg) == (["target", "source"], "")
+    assert rack_names([fit(0.34, 0.0), fit(0.45, 0.0)], vision_cfg) == (["source", "target"], "")
+    # both a little off towards the back: still clear
+    assert rack_names([fit(0.37, 0.0), fit(0.48, 0.0)], vision_cfg) == (["source", "target"], "")
+    # side by side across the robot, both halfway between the anchors: either naming fits as well
+    names, why = rack_names([fit(0.40, -0.10), fit(0.40, 0.13)], vision_cfg)
+    assert names is None and why.startswith("ambiguous rack names: racks at (0.400, -0.100), (0.400, 0.130) m")
+    # one rack at the middle between the anchors, the other far off: refused too
+    names, why = rack_names([fit(0.40, 0.0), fit(0.40, 0.3)], vision_cfg)
+    assert names is None and "within 0.030 m" in why
 
 
 def test_holes_hidden_under_an_arm_are_unknown(vision_cfg, sensor_cfg, model):
