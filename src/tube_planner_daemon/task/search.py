@@ -37,6 +37,7 @@ from typing import Any, Mapping
 from tube_common.errors import ProblemFormatError
 from tube_common.problem import Problem, TYPE_CHARS
 from tube_planner_daemon.task.bounds import plan_lower_bound
+from tube_planner_daemon.task.dig import dig_out
 from tube_planner_daemon.task.fill import fill_shortfall
 from tube_planner_daemon.task.frozen import frozen_problem
 from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, accessible_mask
@@ -755,6 +756,9 @@ def _search_fast(
 
 
 _ESCAPE_BUDGETS = (1500, 6000)  #: expansions of each escape search, digging first, then plain
+_DIG_DEPTH = 3  #: dig-out escapes: macros in a row before giving up on a plateau
+_DIG_TARGETS = 4  #: dig-out escapes: target tubes tried per plateau state
+_DIG_FIRST = True  #: escapes try the dig-out macro-moves before the bounded best-first searches
 _ESCAPE_SHARE = 0.7  #: escapes stop at this share of the time budget (the complete fallback follows)
 
 
@@ -781,7 +785,11 @@ def _climb_escaping(  # type: ignore[no-untyped-def]
     plan = list(prefix)
     while True:
         esc = None
-        for budget in _ESCAPE_BUDGETS:
+        if _DIG_FIRST:
+            done, esc = _escape_by_digging(start, exp, tick, counts, plan, cells, m)
+            if done is not None:
+                return done
+        for k, budget in enumerate(() if esc is not None else _ESCAPE_BUDGETS):
             for dig, dest in ((True, False), (True, True), (False, False)):
                 exp.dig, exp.dig_dest = dig, dest
                 try:
@@ -792,6 +800,13 @@ def _climb_escaping(  # type: ignore[no-untyped-def]
                     break
             if esc is not None:
                 break
+            if k == 0 and not _DIG_FIRST:
+                # the bounded searches are too shallow: dig a walled-in tube out as one step
+                done, esc = _escape_by_digging(start, exp, tick, counts, plan, cells, m)
+                if done is not None:
+                    return done
+                if esc is not None:
+                    break
         if esc is None:
             return None
         plan.extend(esc)
@@ -812,6 +827,54 @@ def _climb_escaping(  # type: ignore[no-untyped-def]
         m, prefix, cells = more[-1]
         plan.extend(prefix)
         stuck.append((m, list(plan), cells))
+
+
+def _escape_by_digging(  # type: ignore[no-untyped-def]
+    start: TaskState,
+    exp: _Expander,
+    tick: Any,
+    counts: dict[str, int],
+    plan: list[tuple[int, int]],
+    cells: bytes,
+    m: int,
+    depth: int = _DIG_DEPTH,
+):
+    """Escape a plateau with dig-out macro-moves (:mod:`.dig`): per walled-in misplaced tube,
+    its blockers out and the tube home, then hill-climbing on (which puts the blockers back,
+    with the fill-shortfall guide so that the refill walls no hole in). A climb that gets
+    stuck again without fewer than ``m`` misplaced tubes digs again, up to ``depth`` macros
+    in a row.
+
+    Returns ``(whole plan, None)`` when a climb solves it, ``(None, moves)`` for the moves
+    from ``cells`` to a stuck state with fewer than ``m`` misplaced tubes, ``(None, None)``
+    when no dig-out gets there."""
+    lay = start.layout
+    for seq in dig_out(lay, cells, exp.compiled, exp.use_wm, max_targets=_DIG_TARGETS):
+        tick()
+        c = bytearray(cells)
+        for s, d in seq:
+            c[d], c[s] = c[s], _EMPTY_B
+        more: list[tuple[int, list[tuple[int, int]], bytes]] = []
+        # refilling the dug-out region needs an order that walls no hole in (fill.py)
+        fill_weight, exp.fill_weight = exp.fill_weight, _UNFILLABLE
+        try:
+            rest = _hill_climb(TaskState(lay, bytes(c)), exp, tick, counts, stuck=more, deep=False)
+        finally:
+            exp.fill_weight = fill_weight
+        if rest is not None:
+            return plan + seq + rest, None
+        if not more:
+            continue
+        m2, prefix2, cells2 = more[-1]
+        if m2 < m:
+            return None, seq + prefix2
+        if depth > 1 and cells2 != cells:
+            done, esc = _escape_by_digging(start, exp, tick, counts, plan + seq + prefix2, cells2, m, depth - 1)
+            if done is not None:
+                return done, None
+            if esc is not None:
+                return None, seq + prefix2 + esc
+    return None, None
 
 
 def _valid_plan(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]]) -> bool:
