@@ -73,3 +73,16 @@ def test_bound_never_exceeds_the_brute_force_optimum(p):
     best = bfs_optimum(s, limit=400_000)
     if best is not None:
         assert lb <= best
+
+
+def test_walled_in_home_hole_needs_right_tubes_moved():
+    # the '1' can be picked, but its only home (the centre) is walled in by right '2's:
+    # filling it needs the two '2's of one of its patterns moved first
+    from tube_planner_daemon.task.bounds import home_constraints
+
+    s = TaskState.from_problem(problem(("main", "222./2.21/222.", "222./212./222.")))
+    assert blocker_constraints(s) == []
+    assert len(home_constraints(s)) == 1
+    assert blocker_bound(s) == 2 and plan_lower_bound(s) == 3
+    best = bfs_optimum(s)
+    assert best is not None and best >= 3

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from tube_planner_daemon.task.state import PATTERNS, TaskState, accessible_mask
 
-__all__ = ["blocker_bound", "blocker_constraints", "plan_lower_bound"]
+__all__ = ["blocker_bound", "blocker_constraints", "home_constraints", "plan_lower_bound"]
 
 _EMPTY_B = ord(".")
 _MAX_NODES = 20_000  #: branch-and-bound nodes before the bound settles for what it proved
@@ -63,22 +63,90 @@ def blocker_constraints(state: TaskState) -> list[tuple[int, ...]]:
     return out
 
 
+def home_constraints(state: TaskState) -> list[tuple[int, tuple[tuple[int, ...], ...], int]]:
+    """Per tube type with misplaced tubes: ``(K, options per candidate hole, bonus mask)``.
+
+    The ``K`` misplaced tubes of a type end in ``K`` distinct holes admitting it, each filled
+    at a time when one of its filter patterns was empty: so every right tube of that
+    pattern has moved. Candidate holes are the empty ones and those of misplaced tubes (of
+    other types); a moved right tube of *another* type standing in a hole admitting this
+    type (``bonus mask``) can free one more (a moved right tube of the same type needs a
+    hole itself, so it frees none net). Holes with an empty-of-right-tubes pattern are
+    free; only types with fewer free holes than misplaced tubes give a constraint
+    ``(K - free, options of the other candidates, bonus)``.
+    """
+    lay = state.layout
+    cells = state.cells
+    admit = lay.admit
+    stride = lay.stride
+    occ = right = 0
+    count: dict[int, int] = {}
+    for i, b in enumerate(cells):
+        if b != _EMPTY_B:
+            bit = 1 << i
+            occ |= bit
+            if admit[b] & bit:
+                right |= bit
+            else:
+                count[b] = count.get(b, 0) + 1
+    out = []
+    for t, k in sorted(count.items()):
+        cand = admit[t] & lay.real_mask & ~right
+        free = 0
+        others = []
+        for h in _bits(cand):
+            options = []
+            for offsets in PATTERNS.values():
+                mask = 0
+                for dr, dc in offsets:
+                    j = h + dr * stride + dc
+                    if lay.holes[j] is not None:
+                        mask |= 1 << j
+                options.append(mask & right)
+            if not all(options):
+                free += 1
+            else:
+                others.append(tuple(sorted(set(options), key=lambda o: (o.bit_count(), o))))
+        if free < k:
+            bonus = 0
+            for i in _bits(right & admit[t]):
+                if cells[i] != t:
+                    bonus |= 1 << i
+            out.append((k - free, tuple(others), bonus))
+    return out
+
+
 def blocker_bound(state: TaskState, max_nodes: int = _MAX_NODES) -> int:
     """Fewest right tubes that every plan from ``state`` must move (a lower bound on the
     extra moves beyond the misplaced count).
 
-    Exact branch and bound over :func:`blocker_constraints`: take an entry not yet covered,
-    branch on which of its patterns gets cleared. If ``max_nodes`` are spent before the
-    search closes, the largest size proved insufficient plus one is returned (still a
-    valid lower bound).
+    Exact branch and bound over the pick constraints (:func:`blocker_constraints`: one
+    pattern of each walled-in misplaced tube cleared) and the home constraints
+    (:func:`home_constraints`: enough holes per type opened): take a constraint not yet
+    met, branch on which pattern of which hole gets cleared. If ``max_nodes`` are spent
+    before the search closes, the largest size proved insufficient plus one is returned
+    (still a valid lower bound).
     """
-    cons = blocker_constraints(state)
+    # every constraint as (needed, options per hole, bonus mask): met when the holes with an
+    # option inside the chosen set, plus the chosen tubes in the bonus mask, reach `needed`
+    cons: list[tuple[int, tuple[tuple[int, ...], ...], int]] = [
+        (1, (opts,), 0) for opts in blocker_constraints(state)
+    ]
+    cons += home_constraints(state)
     if not cons:
         return 0
     nodes = 0
 
+    def deficit(c: tuple[int, tuple[tuple[int, ...], ...], int], chosen: int) -> int:
+        need, holes, bonus = c
+        n = (chosen & bonus).bit_count()
+        for opts in holes:
+            if any(o & ~chosen == 0 for o in opts):
+                n += 1
+        return need - n
+
     def feasible(chosen: int, k: int) -> bool:
-        """True if some superset of ``chosen`` with at most ``k`` tubes covers every entry."""
+        """True if some superset of ``chosen`` with at most ``k`` tubes meets every constraint."""
         nonlocal nodes
         nodes += 1
         if nodes > max_nodes:
@@ -86,22 +154,35 @@ def blocker_bound(state: TaskState, max_nodes: int = _MAX_NODES) -> int:
         if chosen.bit_count() > k:
             return False
         pending = None
-        for opts in cons:
-            if not any(o & ~chosen == 0 for o in opts):
-                # the entry with the fewest options left to branch on
-                if pending is None or len(opts) < len(pending):
-                    pending = opts
+        for c in cons:
+            if deficit(c, chosen) > 0:
+                branches = sum(len(opts) for opts in c[1])
+                if pending is None or branches < pending[0]:
+                    pending = (branches, c)
         if pending is None:
             return True
-        for o in pending:
-            if (chosen | o).bit_count() <= k and feasible(chosen | o, k):
-                return True
+        need, holes, bonus = pending[1]
+        tried = set()
+        for opts in holes:
+            if any(o & ~chosen == 0 for o in opts):
+                continue
+            for o in opts:
+                nxt = chosen | o
+                if nxt in tried or nxt.bit_count() > k:
+                    continue
+                tried.add(nxt)
+                if feasible(nxt, k):
+                    return True
+        for i in _bits(bonus & ~chosen):
+            nxt = chosen | (1 << i)
+            if nxt not in tried and nxt.bit_count() <= k:
+                tried.add(nxt)
+                if feasible(nxt, k):
+                    return True
         return False
 
-    # each entry needs at least its cheapest option; disjoint entries add up, but a simple
-    # start is the largest cheapest option
-    k = max(min(o.bit_count() for o in opts) for opts in cons)
-    proved = k - 1  # sizes up to `proved` are known to be insufficient
+    k = 0
+    proved = -1  # sizes up to `proved` are known to be insufficient
     try:
         while not feasible(0, k):
             proved = k
@@ -109,6 +190,13 @@ def blocker_bound(state: TaskState, max_nodes: int = _MAX_NODES) -> int:
     except _Spent:
         return proved + 1
     return k
+
+
+def _bits(x: int):  # type: ignore[no-untyped-def]
+    while x:
+        low = x & -x
+        yield low.bit_length() - 1
+        x ^= low
 
 
 def plan_lower_bound(state: TaskState) -> int:

@@ -28,6 +28,7 @@ __all__ = ["dig_out", "refillable", "removal_set"]
 
 _EMPTY_B = ord(".")
 _MAX_SETS = 3000  #: removal-set search: sets expanded per target tube
+_LOOSE = 4  #: ranking: a home whose blockers cannot all come back counts as this many more removals
 _REACH = 3  #: removal-set search: only tubes within this many rows and columns of the target
 
 
@@ -186,16 +187,18 @@ def dig_out(
             h = min(_bits(open_homes), key=lambda d: _dist(lay, d, x))
             plans.append((len(order1), x, order1, h, 0))
             continue
-        best = None
-        for h in _bits(homes):
-            final = o1 | (1 << h)  # the blockers of h come back once x stands in h
-            order2 = removal_set(
-                lay, o1, h, max_sets=_MAX_SETS // 4, accept=lambda r, f=final: refillable(lay, f, r)
-            )
-            if order2 is not None and (best is None or len(order2) < len(best[1])):
-                best = (h, order2)
-        if best is not None:
-            plans.append((len(order1) + len(best[1]), x, order1 + best[1], best[0], len(best[1])))
+        # a home hole: preferably one whose blockers can all come back once x stands in it
+        # (their holes refill in some order); else the smallest removal set at all
+        for strict in (True, False):
+            best = None
+            for h in _bits(homes):
+                final = o1 | (1 << h)
+                accept = (lambda r, f=final: refillable(lay, f, r)) if strict else None
+                order2 = removal_set(lay, o1, h, max_sets=_MAX_SETS // 4, accept=accept)
+                if order2 is not None and (best is None or len(order2) < len(best[1])):
+                    best = (h, order2)
+            if best is not None:
+                plans.append((len(order1) + len(best[1]) + (0 if strict else _LOOSE), x, order1 + best[1], best[0], 0))
     plans.sort(key=lambda e: (e[0], e[1]))
     out = []
     for _, x, order, h, _n2 in plans[:max_targets]:
