@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 from tube_common.plan import HoleRef
 from tube_planner_daemon.task import TaskState, TaskStatus, capacity_problem, plan_task
 from tube_planner_daemon.task.fill import fill_shortfall, must_fill_mask, unfillable_mask
-from tests.task.test_task_search import problem, small_problems
+from tests.task.test_task_search import bfs_optimum, problem, small_problems
+from tests.task.test_task_frozen import dense_problems
 
 
 def bit(state: TaskState, r: int, c: int) -> int:
@@ -152,3 +153,37 @@ def test_goal_region_filled_in_order_on_a_crowded_rack():
     for m in res.moves:
         cur = cur.apply(m)
     assert cur.is_solved() and res.n_moves >= res.lower_bound
+
+
+def test_end_fill_proof_names_the_hole_that_can_never_be_filled():
+    from tube_planner_daemon.task import frozen_mask, frozen_problem, plan_task, TaskStatus
+    from tube_planner_daemon.task.fill import end_fill_problem, forced_full_mask
+
+    # 21 tubes for the 20 holes of rack 'a': it must end full, and a full 4x5 rack peels only
+    # at its corners, so its empty interior hole can never be the last one filled
+    p = problem(("a", "11111/1.111/11111/11111", "11111/11111/11111/11111"), ("b", "1", "."))
+    s = TaskState.from_problem(p)
+    assert forced_full_mask(s).bit_count() == 20
+    assert frozen_problem(s) == ""  # not frozen: tubes next to the hole can move
+    why = end_fill_problem(s, frozen_mask(s.layout, s.occupancy))
+    assert why.startswith("goal hole a[1,1] must end holding a tube but can never be filled")
+    res = plan_task(s)
+    assert res.status is TaskStatus.INFEASIBLE and res.reason == why and res.expanded == 0
+    assert bfs_optimum(s) is None
+    # with the hole at a corner it is no proof (and a plan exists)
+    q = TaskState.from_problem(problem(("a", ".1111/11111/11111/11111", "11111/11111/11111/11111"), ("b", "1", ".")))
+    assert end_fill_problem(q, frozen_mask(q.layout, q.occupancy)) == ""
+    assert plan_task(q).solved
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(st.one_of(small_problems(), dense_problems()))
+def test_end_fill_proof_agrees_with_brute_force(p):
+    from tube_planner_daemon.task import frozen_mask
+    from tube_planner_daemon.task.fill import end_fill_problem
+
+    s = TaskState.from_problem(p)
+    if capacity_problem(s):
+        return
+    if end_fill_problem(s, frozen_mask(s.layout, s.occupancy)):
+        assert bfs_optimum(s, limit=400_000) is None

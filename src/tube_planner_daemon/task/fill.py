@@ -21,9 +21,11 @@ goal regions from the inside out instead of walling in their last holes.
 
 from __future__ import annotations
 
-from tube_planner_daemon.task.state import RackLayout, accessible_mask
+from tube_planner_daemon.task.state import RackLayout, TaskState, accessible_mask
 
-__all__ = ["fill_shortfall", "must_fill_mask", "unfillable_mask"]
+__all__ = ["end_fill_problem", "fill_shortfall", "forced_full_mask", "must_fill_mask", "unfillable_mask"]
+
+_EMPTY_B = ord(".")
 
 
 def unfillable_mask(layout: RackLayout, fixed: int, fill: int) -> int:
@@ -112,3 +114,77 @@ def fill_shortfall(layout: RackLayout, occ: int, misplaced_by_type: dict[int, in
     fill = must_fill_mask(layout, occ, misplaced_by_type)
     peel = unfillable_mask(layout, fixed, fill).bit_count() if fill else 0
     return max(deficit, peel)
+
+
+def forced_full_mask(state: TaskState) -> int:
+    """Holes that hold a tube in *every* goal state, by counting.
+
+    A type with as many tubes as holes admitting it fills all of them; all tubes together,
+    as many as holes admitting any type, fill all of those.
+    """
+    lay = state.layout
+    counts: dict[int, int] = {}
+    for b in state.cells:
+        if b != _EMPTY_B:
+            counts[b] = counts.get(b, 0) + 1
+    out = 0
+    union = 0
+    for t, n in counts.items():
+        holes = lay.admit[t] & lay.real_mask
+        union |= holes
+        if n >= holes.bit_count():
+            out |= holes
+    if union and sum(counts.values()) >= union.bit_count():
+        out |= union
+    return out
+
+
+def end_fill_problem(state: TaskState, frozen: int) -> str:
+    """Why the goal can never be reached because its full regions cannot be filled in any order
+    (empty string if no proof).
+
+    Let ``F`` be the holes full in every goal state (:func:`forced_full_mask`) and ``frozen``
+    the tubes that never move (:func:`.frozen.frozen_mask`). Reverse-peel ``F`` with only the
+    frozen tubes fixed (:func:`unfillable_mask`, the most open the end can be); a remainder
+    ``S`` has every filter pattern of each of its holes blocked by another hole of ``S`` or a
+    frozen tube. If some hole of ``S`` must receive a tube during the plan (it is empty, or
+    its tube is misplaced and must leave), take the last move that fills a hole of ``S``:
+    afterwards no hole of ``S`` empties (it would need a later fill), so at that placement
+    every other hole of ``S`` is full and the destination is blocked -- a contradiction.
+    Weight-map records only remove moves, so the proof holds with them too.
+
+    Args:
+        state: the state to check.
+        frozen: bitboard of its frozen tubes.
+
+    Returns:
+        One line naming a hole that can never be filled, or "".
+    """
+    lay = state.layout
+    forced = forced_full_mask(state)
+    if not forced:
+        return ""
+    rest = unfillable_mask(lay, frozen, forced & ~frozen)
+    if not rest:
+        return ""
+    admit = lay.admit
+    need = 0
+    for i in _bits(rest):
+        b = state.cells[i]
+        if b == _EMPTY_B or not admit[b] >> i & 1:
+            need |= 1 << i
+    if not need:
+        return ""
+    i = (need & -need).bit_length() - 1
+    return (
+        f"goal hole {lay.holes[i]} must end holding a tube but can never be filled: the tubes need "
+        f"every hole admitting them, and each filter pattern around it holds another such hole "
+        f"({rest.bit_count()} holes like it) or a tube that can never move"
+    )
+
+
+def _bits(x: int):  # type: ignore[no-untyped-def]
+    while x:
+        low = x & -x
+        yield low.bit_length() - 1
+        x ^= low

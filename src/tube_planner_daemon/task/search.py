@@ -38,8 +38,8 @@ from tube_common.errors import ProblemFormatError
 from tube_common.problem import Problem, TYPE_CHARS
 from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.dig import dig_out
-from tube_planner_daemon.task.fill import fill_shortfall
-from tube_planner_daemon.task.frozen import frozen_problem
+from tube_planner_daemon.task.fill import end_fill_problem, fill_shortfall
+from tube_planner_daemon.task.frozen import frozen_mask, frozen_problem
 from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, accessible_mask
 from tube_planner_daemon.task.weights import WeightMap
 
@@ -184,7 +184,7 @@ def plan_task(
     w = 1.0 if optimal else float(FAST_WEIGHT if weight is None else weight)
     if not w >= 1.0:
         return _result(TaskStatus.INVALID, f"weight {weight!r} must be at least 1", lb, t0)
-    why = frozen_problem(state)
+    why = frozen_problem(state) or end_fill_problem(state, frozen_mask(state.layout, state.occupancy))
     if why:
         # a proof without search (frozen.py): some tube can never move, or the rest cannot fit
         return _result(TaskStatus.INFEASIBLE, why, lb, t0)
