@@ -23,6 +23,7 @@ import yaml
 
 from launch_py.session import CellSession, goal_met_rows, rows_of
 from tube_common.errors import TubeError
+from tube_exec.goals import load_named_goals, resolve_goal
 from yumi_sim.scene import default_scene_path, load_scene
 
 MEASURE_S = 3.0
@@ -113,9 +114,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         loose = after.get("loose_tubes") or []
         print(f"  loose tubes: {len(loose)}")
         agrees = None
-        if ":" not in goal and ";" in goal and len(after["racks"]) == 1:
-            agrees = goal_met_rows(rows_of(after["racks"][0]["state"]), goal.split(";")) and not loose
-            print(f"  ground truth {'matches' if agrees else 'DOES NOT match'} the goal")
+        if goal.strip() != "from_rack":
+            # every rack against its goal, by the simulator's ground truth (typed, named or
+            # several-rack goals alike, resolved as the executive resolves them)
+            truth_rows = {r["name"]: rows_of(r["state"]) for r in after["racks"]}
+            shapes = {n: (len(rows), len(rows[0]) if rows else 0) for n, rows in truth_rows.items()}
+            try:
+                goals = resolve_goal(goal, shapes, load_named_goals())
+            except TubeError as exc:
+                print(f"  the goal cannot be checked against the ground truth: {exc}")
+            else:
+                agrees = not loose and all(
+                    goal_met_rows(truth_rows[n], list(rows)) for n, rows in goals.items() if n in truth_rows
+                ) and set(goals) <= set(truth_rows)
+                print(f"  ground truth {'matches' if agrees else 'DOES NOT match'} the goal "
+                      f"({', '.join(sorted(goals))})")
         log_path = cfg_dir.parent / "tube_log.jsonl"
         if log_path.exists():
             records = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]

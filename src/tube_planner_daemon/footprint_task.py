@@ -44,7 +44,7 @@ from typing import Mapping
 
 from tube_planner_daemon.footprint import FootprintFilter, frozen_tubes
 from tube_planner_daemon.task.search import TaskPlanResult, TaskStatus, capacity_problem
-from tube_planner_daemon.task.state import TaskMove, TaskState
+from tube_planner_daemon.task.state import TaskMove, TaskState, _bits
 from tube_planner_daemon.task.weights import WeightMap
 
 __all__ = ["plan_footprint_task", "frozen_misplaced", "VARIANTS"]
@@ -62,18 +62,11 @@ _BUFFERS = 3  #: buffer holes tried per tube that needs one
 _DIRECT = 6  #: goal holes tried per tube (the least harmful)
 _BLOCKERS = 3  #: blockers moved per blocked tube or hole
 _PACK_STATES = 3000  #: fill orders examined per region before the shortfall counts as zero
-_CHECK_EVERY = 32
+_CHECK_EVERY = 32  #: expansions between clock checks
 _MEMO_STATES = 4096  #: states whose grasp masks are memoised (cleared when full)
 _DIG_DEPTH = 2  #: dig sequences: blockers of blockers ... this many levels down
-_DIG_REMOVALS = 8
-_DIG_TUBES = 4  #: dig sequences per state, for the blocked tubes cheapest to free  #: ... and at most this many blockers removed per tube
-
-
-def _bits(x: int):
-    while x:
-        low = x & -x
-        yield low.bit_length() - 1
-        x ^= low
+_DIG_REMOVALS = 8  #: ... and at most this many blockers removed per tube
+_DIG_TUBES = 4  #: dig sequences per state, for the blocked tubes cheapest to free
 
 
 class _Planner:
@@ -123,9 +116,6 @@ class _Planner:
             return False
         r = self.rec
         return not (r is not None and r.place_mask >> d & 1 and r.place_blocked(cells, s, d))
-
-    def placed(self, cells: bytes, i: int) -> bool:
-        return bool(self.admit[cells[i]] >> i & 1)
 
     # ------------------------------------------------------------------ guide
     def evaluate(self, cells: bytes) -> tuple:
@@ -397,11 +387,12 @@ class _Planner:
         empties = [d for d in self.real if cells[d] == _EMPTY]
         out: dict[tuple[int, int], float] = {}
 
-        def buffers(s: int, avoid: int = -1) -> None:
+        def buffers(s: int) -> None:
+            """The least harmful holes outside the tube's goal region."""
             k = cells[s]
             scored = []
             for d in empties:
-                if d == avoid or self.goal[k] >> d & 1 or not self.movable(cells, s, d):
+                if self.goal[k] >> d & 1 or not self.movable(cells, s, d):
                     continue
                 scored.append((self.harm(cells, d, k, need), d))
             scored.sort()
