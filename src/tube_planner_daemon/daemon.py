@@ -75,6 +75,32 @@ class PlannerDaemon:
         self._weights: dict[Any, WeightMap] = {}
         self._goals: dict[str, tuple[str, ...]] = {}
 
+    def warm_up(self) -> tuple[str, ...]:
+        """Build the gripper's footprint tables (about 2 s each) for every rack type of
+        ``config/racks.yaml`` with the fallback tube types, so that the first plan request does
+        not wait for them (they are cached per process). Returns the rack types built; types
+        the cell does not know are skipped (a request then builds what it needs)."""
+        from tube_common.config import load_rack_types
+        from tube_planner_daemon.footprint import footprint_for
+        from tube_planner_daemon.grasps import load_grasp_table
+        from tube_planner_daemon.planner_config import load_planner_config
+        from tube_planner_daemon.planning_world import load_cell_config
+
+        cfg = load_planner_config()
+        if not cfg.effort.footprint_filter:
+            return ()
+        known = load_tube_types()
+        types = {ch: known[name] for ch, name in self._fallback_types.items() if name in known}
+        if not types:
+            return ()
+        grasps = {ch: load_grasp_table(t.name) for ch, t in types.items()}
+        urdf = load_cell_config().urdf_path
+        built = []
+        for name, rt in sorted(load_rack_types().items()):
+            footprint_for(urdf, rt, types, grasps, cfg.motion.penetration_tolerance_m)
+            built.append(name)
+        return tuple(built)
+
     def close(self) -> None:
         """Release the planning world."""
         with self._lock:

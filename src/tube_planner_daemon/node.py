@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from typing import Any, Sequence
 
 from tube_planner_daemon.markers import MarkerSpec
@@ -82,6 +83,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TubeError as exc:
         rospy.logfatal("planner daemon: %s", exc)
         return 2
+    t_warm = time.monotonic()
+    try:
+        built = daemon.warm_up()
+    except TubeError as exc:
+        rospy.logwarn("planner daemon: footprint tables not built ahead (%s); the first plan builds them", exc)
+    else:
+        rospy.loginfo("planner daemon: footprint tables for %s in %.1f s", ", ".join(built) or "none",
+                      time.monotonic() - t_warm)
     pub = rospy.Publisher("/tube_planner/markers", MarkerArray, queue_size=1, latch=True)
 
     def on_plan(req):

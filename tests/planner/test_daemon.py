@@ -75,3 +75,14 @@ def test_bad_requests_are_invalid_with_one_line(daemon, state, goal, policy, mes
 def test_joint_state_partial_arm_is_rejected(daemon):
     reply = daemon.plan(yaml.safe_dump(STATE), yaml.safe_dump(GOAL), ["yumi_joint_1_l"], [0.0])
     assert reply.status == "invalid" and "joint_state lacks" in reply.reason
+
+
+def test_warm_up_builds_the_footprint_tables_of_every_rack_type():
+    from tube_common.config import load_rack_types
+    from tube_planner_daemon import footprint
+
+    built = PlannerDaemon(TYPES).warm_up()
+    assert built == tuple(sorted(load_rack_types()))
+    cached = {key[2].name for key in footprint._CACHE}
+    assert set(built) <= cached
+    assert PlannerDaemon({"1": "no_such_tube"}).warm_up() == ()
