@@ -4,8 +4,10 @@ Instances: 5x10 racks with 2-4 tube types, goal patterns of four shapes (column 
 alternating columns, row bands, column blocks mixed with ``*``) and 6 to 45 tubes placed
 at random; and two-rack separations (a 5x10 source rack whose goal keeps type 1, an empty
 5x10 target rack whose goal takes the other types). Per size: solved %, median and p95
-time, median ``n_moves / lower_bound``, optimal % (proved), and the failures; "solved % of
-the rest" counts only the instances not proved infeasible (feasible or unknown).
+time, median ``n_moves / lower_bound``, median ``n_moves`` over the strong admissible bound
+(``plan_lower_bound``: misplaced tubes plus the right tubes every plan must move), optimal %
+(proved), and the failures; "solved % of the rest" counts only the instances not proved
+infeasible (feasible or unknown).
 
 Re-planning with a weight map (``--replan N``): N scenes like the combined planner's benchmark
 (one 5x10 rack, 10-25 tubes of three types with heights 100 / 75 / 90 mm, goal ``111.222.33``
@@ -34,7 +36,7 @@ import sys
 import time
 
 from tube_common.problem import Problem, RackProblem
-from tube_planner_daemon.task import TaskMove, TaskState, TaskStatus, WeightMap, plan_task
+from tube_planner_daemon.task import TaskMove, TaskState, TaskStatus, WeightMap, plan_lower_bound, plan_task
 
 ROWS, COLS = 5, 10
 SHAPES = ("columns", "alternating", "rows", "mixed")
@@ -120,13 +122,14 @@ def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: b
     """Run the benchmark; return the markdown table lines."""
     lines = [
         "| instances | tubes | n | solved % | infeasible (proved) | solved % of the rest | timeout "
-        "| median time [s] | p95 time [s] | median n_moves/lower_bound | max n_moves/lower_bound | optimal % |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| median time [s] | p95 time [s] | median n_moves/lower_bound | max n_moves/lower_bound "
+        "| median n_moves/strong bound | optimal % |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for kind in kinds:
         for size in sizes:
             rng = random.Random(f"{seed}-{kind}-{size}")
-            times, ratios = [], []
+            times, ratios, strong = [], [], []
             solved = infeasible = timeouts = proved = 0
             for i in range(per_size):
                 n_types = 2 + i % 3
@@ -142,6 +145,7 @@ def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: b
                     proved += res.optimal
                     if res.lower_bound:
                         ratios.append(res.n_moves / res.lower_bound)
+                        strong.append(res.n_moves / plan_lower_bound(TaskState.from_problem(problem)))
                 elif res.status is TaskStatus.INFEASIBLE:
                     infeasible += 1
                 elif res.status is TaskStatus.TIMEOUT:
@@ -150,11 +154,12 @@ def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: b
                     raise RuntimeError(f"benchmark made an invalid instance: {res.reason}")
             ratio_med = f"{statistics.median(ratios):.3f}" if ratios else "-"
             ratio_max = f"{max(ratios):.3f}" if ratios else "-"
+            strong_med = f"{statistics.median(strong):.3f}" if strong else "-"
             lines.append(
                 f"| {'5x10' if kind == 'single' else '5x10 -> new 5x10'} | {size} | {per_size} "
                 f"| {100 * solved / per_size:.0f} | {infeasible} "
                 f"| {(f'{100 * solved / (per_size - infeasible):.0f}') if per_size > infeasible else '-'} | {timeouts} "
-                f"| {statistics.median(times):.3f} | {_pct(times, 0.95):.3f} | {ratio_med} | {ratio_max} "
+                f"| {statistics.median(times):.3f} | {_pct(times, 0.95):.3f} | {ratio_med} | {ratio_max} | {strong_med} "
                 f"| {100 * proved / max(solved, 1):.0f} |"
             )
             print(lines[-1], file=sys.stderr, flush=True)

@@ -18,8 +18,12 @@ Two modes:
   (``h`` plus the blocking of misplaced tubes and of their goal holes, see
   :class:`_Expander`) is committed. A few seeded randomised restarts keep the shortest
   plan; detours are then removed by replay (:func:`_shorten`). If hill-climbing gets
-  stuck, a complete weighted best-first search (``g + w * guide``) runs from the start.
-  ``optimal`` is reported only where proved: the plan is as short as ``h'`` of the start.
+  stuck, plateaus are escaped by dig-out macro-moves (:mod:`.dig`) and bounded best-first
+  searches, and finally a complete weighted best-first search (``g + w * guide``) runs.
+  A plan longer than the admissible bound is then refined within a budget
+  (:func:`_refine`: re-climbs from mid-plan states, shorter suffixes spliced in).
+  ``optimal`` is reported only where proved: the plan is as short as the larger of ``h'``
+  of the start and :func:`.bounds.plan_lower_bound`.
 
 Both modes are complete: an exhausted search space proves ``infeasible``. Moves are
 reversible (a legal move can always be undone), so the state graph is undirected.
@@ -622,10 +626,13 @@ def _search_fast(
     to :data:`_DEEP_DEPTH` moves deep on plateaus; if that gets stuck too,
     :func:`_climb_escaping` from the stuck state with the fewest misplaced tubes (then the
     smallest shortfall), within :data:`_ESCAPE_SHARE` of the time budget.
+    The escapes try dig-out macro-moves first (:func:`_escape_by_digging`).
     Stage 3, only if that fails too: a weighted best-first search (priority
     ``g + w * guide``) from the stuck state with the fewest misplaced tubes (digging first
     when at most :data:`_DIG_MAX` remain); it is complete, so exhausting it proves
     infeasibility.
+    Last, a plan longer than the admissible bound is shortened (:func:`_shorten`) and
+    refined (:func:`_refine`) within its own budget; a spent budget there keeps the plan.
     """
     exp = _Expander(start, wm)
     deadline = t0 + timeout_s
@@ -1097,7 +1104,7 @@ def _best_first(  # type: ignore[no-untyped-def]
 
 
 _REFINE_FACTOR = 2.0  #: refinement may spend this many times the expansions that found the plan
-_REFINE_MIN = 400  #: ... but at least this many expansions
+_REFINE_MIN = 100  #: ... but at least this many expansions
 _REFINE_SHARE = 0.5  #: ... and it stops at this share of the time budget
 _REFINE_NOISE = 1.5  #: refinement climbs: random value added to the guide, uniform in [0, this)
 
