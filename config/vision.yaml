@@ -42,3 +42,14 @@ tube_types:                   # type character of the problem format -> tube typ
   "1": blue_cap_16x100
   "2": red_cap_13x75
   "3": purple_cap_15x90
+loose:                        # issue 7: tubes outside the holes (lying on the table or across a rack top) and other objects
+  rack_margin_m: 0.003        # [m] points within this of a fitted rack's box (up to its top + this) are the rack
+  standing_cap_tolerance_m: 0.006   # [m] a hole column whose top is this near a tube type's cap top holds a standing tube
+  dbscan_eps_m: 0.008         # [m] neighbourhood radius when clustering what is left (voxel-downsampled, 3D)
+  dbscan_min_points: 2        # DBSCAN core-point threshold (downsampled points; low: a sparse transparent body stays one piece)
+  merge_gap_m: 0.02           # [m] clusters this near each other that only together have a tube's shape are one tube
+  min_points: 40              # clusters with fewer cloud points are noise (stray points, reflections), not objects
+  length_tolerance_m: 0.012   # [m] a lying tube is this near the shortest..longest tube height long
+  width_tolerance_m: 0.004    # [m] and this near the thinnest diameter..widest cap wide
+  height_tolerance_m: 0.005   # [m] and its top at most the widest cap diameter + this above what it lies on
+  type_length_tolerance_m: 0.007    # [m] a length this near exactly one type's height names the type, else unknown

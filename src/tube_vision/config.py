@@ -10,7 +10,7 @@ from typing import Any, Mapping
 from tube_common.config import RackType, TubeType, config_dir, load_rack_types, load_tube_types, load_yaml, require_number
 from tube_common.errors import ConfigError
 
-__all__ = ["GridSpec", "RackFitConfig", "VisionConfig", "load_vision_config", "parse_vision_config"]
+__all__ = ["GridSpec", "RackFitConfig", "LooseConfig", "VisionConfig", "load_vision_config", "parse_vision_config"]
 
 _NON_FINITE = ("reject", "drop")
 
@@ -49,6 +49,33 @@ class RackFitConfig:
 
 
 @dataclass(frozen=True)
+class LooseConfig:
+    """Detection of tubes outside the holes and of other objects (``loose`` in ``config/vision.yaml``).
+
+    Attributes:
+        rack_margin_m: points within this of a fitted rack's box (and at most this above its top) are the rack [m].
+        standing_cap_tolerance_m: a hole column topping out this near a tube type's cap top is a standing tube [m].
+        dbscan_eps_m / dbscan_min_points: clustering of the remaining (voxel-downsampled) points [m].
+        merge_gap_m: clusters this near each other that are tube-shaped only together are one tube [m].
+        min_points: clusters with fewer cloud points are noise.
+        length_tolerance_m / width_tolerance_m / height_tolerance_m: how far a lying tube's measured
+            length, width and top may lie outside the configured tube types' ranges [m].
+        type_length_tolerance_m: a length this near exactly one type's height names that type [m].
+    """
+
+    rack_margin_m: float = 0.003
+    standing_cap_tolerance_m: float = 0.006
+    dbscan_eps_m: float = 0.008
+    dbscan_min_points: int = 2
+    merge_gap_m: float = 0.02
+    min_points: int = 40
+    length_tolerance_m: float = 0.012
+    width_tolerance_m: float = 0.004
+    height_tolerance_m: float = 0.005
+    type_length_tolerance_m: float = 0.007
+
+
+@dataclass(frozen=True)
 class VisionConfig:
     """Everything recognition needs, validated.
 
@@ -74,6 +101,7 @@ class VisionConfig:
     empty_max_points_above_top: int
     grid: GridSpec
     tube_types: Mapping[str, TubeType]
+    loose: LooseConfig = LooseConfig()
 
     @property
     def char_of_type(self) -> Mapping[str, str]:
@@ -192,6 +220,20 @@ def parse_vision_config(
         chars[ch] = tube_types[name]
     if len({t.name for t in chars.values()}) != len(chars):
         raise ConfigError(f"{where}.tube_types", "a tube type appears under two characters")
+    lo = _section(raw, "loose", where)
+    w = f"{where}.loose"
+    loose = LooseConfig(
+        rack_margin_m=require_number(lo, "rack_margin_m", w, minimum=0.0, maximum=0.02),
+        standing_cap_tolerance_m=require_number(lo, "standing_cap_tolerance_m", w, minimum=0.0005, maximum=0.02),
+        dbscan_eps_m=require_number(lo, "dbscan_eps_m", w, minimum=0.001, maximum=0.05),
+        dbscan_min_points=int(require_number(lo, "dbscan_min_points", w, minimum=1, maximum=1000, integer=True)),
+        merge_gap_m=require_number(lo, "merge_gap_m", w, minimum=0.0, maximum=0.1),
+        min_points=int(require_number(lo, "min_points", w, minimum=1, maximum=100000, integer=True)),
+        length_tolerance_m=require_number(lo, "length_tolerance_m", w, minimum=0.0, maximum=0.05),
+        width_tolerance_m=require_number(lo, "width_tolerance_m", w, minimum=0.0, maximum=0.02),
+        height_tolerance_m=require_number(lo, "height_tolerance_m", w, minimum=0.0, maximum=0.02),
+        type_length_tolerance_m=require_number(lo, "type_length_tolerance_m", w, minimum=0.0, maximum=0.05),
+    )
     return VisionConfig(
         workspace_min_world_m=(bx[0], by[0], bz[0]),
         workspace_max_world_m=(bx[1], by[1], bz[1]),
@@ -209,6 +251,7 @@ def parse_vision_config(
         empty_max_points_above_top=int(require_number(cl, "empty_max_points_above_top", c, minimum=1, maximum=10000, integer=True)),
         grid=grid,
         tube_types=MappingProxyType(dict(sorted(chars.items()))),
+        loose=loose,
     )
 
 

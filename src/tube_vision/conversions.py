@@ -9,12 +9,13 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
 import numpy as np
 
 from tube_common.errors import ProtocolError
-from tube_vision.geometry import quaternion_from_matrix
+from tube_vision.geometry import make_transform, quaternion_from_matrix
 
 __all__ = [
     "cloud_to_msg",
@@ -26,6 +27,8 @@ __all__ = [
 
 MARKER_NAMESPACES = ("rack_outline", "tubes", "unknown", "labels")
 _UNKNOWN_RGBA = (0.5, 0.5, 0.5, 0.8)
+_LOOSE_UNKNOWN_RGBA = (1.0, 0.55, 0.0, 0.9)  # a loose tube of unknown type
+_UNEXPECTED_RGBA = (0.9, 0.1, 0.9, 0.5)
 _EMPTY_HOLE_RGBA = (0.2, 0.8, 0.2, 0.25)
 
 
@@ -138,7 +141,10 @@ def recognition_markers(rec: Any, rack_types: Mapping[str, Any], tube_types: Map
 
     Namespaces: ``rack_outline`` (id = rack index), ``tubes`` (id = rack index * 1000 + hole
     index, a cylinder of the tube's size in its cap colour), ``unknown`` (grey cube per unknown
-    hole, same ids). The array starts with a DELETEALL marker so that stale markers vanish.
+    hole, same ids), ``loose_tubes`` (id = index in ``rec.loose_tubes``: a lying cylinder of the
+    measured length, in the cap colour of its type, orange when the type is unknown) and
+    ``unexpected`` (id = index in ``rec.unexpected_objects``: a translucent magenta box of the
+    measured size). The array starts with a DELETEALL marker so that stale markers vanish.
 
     Args:
         rec: a :class:`tube_vision.recognise.Recognition`.
@@ -196,4 +202,25 @@ def recognition_markers(rec: Any, rack_types: Mapping[str, Any], tube_types: Map
                     m.color = _color(tube.cap_rgba)
                 m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in centre[:3])
                 arr.markers.append(m)
+    by_char = {ch: tube_types[name] for ch, name in dict(getattr(rec, "tube_types", {})).items() if name in tube_types}
+    for k, t in enumerate(getattr(rec, "loose_tubes", ())):
+        m = Marker()
+        m.header.frame_id, m.header.stamp = frame_id, stamp
+        m.ns, m.id, m.type, m.action = "loose_tubes", k, Marker.CYLINDER, Marker.ADD
+        # a marker cylinder's axis is its z: turn z onto the tube's axis (pitch 90 deg, then the yaw)
+        T = make_transform(t.xyz_world_m, (0.0, 0.0, t.yaw_rad)) @ make_transform((0.0, 0.0, 0.0), (0.0, math.pi / 2.0, 0.0))
+        m.pose = _pose_msg(T)
+        m.scale.x = m.scale.y = max(t.width_m, 0.005)
+        m.scale.z = t.length_m
+        tube = by_char.get(t.type_char) if t.type_char else None
+        m.color = _color(tube.cap_rgba if tube is not None else _LOOSE_UNKNOWN_RGBA)
+        arr.markers.append(m)
+    for k, u in enumerate(getattr(rec, "unexpected_objects", ())):
+        m = Marker()
+        m.header.frame_id, m.header.stamp = frame_id, stamp
+        m.ns, m.id, m.type, m.action = "unexpected", k, Marker.CUBE, Marker.ADD
+        m.pose = _pose_msg(make_transform(u.center_xyz_world_m, (0.0, 0.0, u.yaw_rad)))
+        m.scale.x, m.scale.y, m.scale.z = (max(float(v), 0.002) for v in u.size_m)
+        m.color = _color(_UNEXPECTED_RGBA)
+        arr.markers.append(m)
     return arr

@@ -26,6 +26,7 @@ __all__ = [
     "rack_top_template",
     "estimate_table_z",
     "detect_racks",
+    "rack_ceiling_m",
 ]
 
 NO_RACK = "no rack in the workspace: {detail}"
@@ -118,6 +119,15 @@ def estimate_table_z(points_world: np.ndarray, bin_m: float = 0.001) -> float:
     centre = 0.5 * (edges[k] + edges[k + 1])
     near = z[np.abs(z - centre) < 1.5 * bin_m]
     return float(np.median(near))
+
+
+def rack_ceiling_m(cfg: VisionConfig) -> float:
+    """Height above the table [m] below which points take part in rack (and loose-object) detection.
+
+    The highest rack floor plus the tallest tube plus 15 mm: what stands in a rack is below it, an
+    arm hovering over the rack is above it.
+    """
+    return max(r.base_m for r in cfg.rack.rack_types) + max(t.height_m for t in cfg.tube_types.values()) + 0.015
 
 
 def _o3d_cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
@@ -245,7 +255,7 @@ def detect_racks(points_world: np.ndarray, cfg: VisionConfig) -> RackDetection:
     # Cluster the footprints (points projected on the table): caps float above the rack top
     # when the transparent tube bodies return no points, yet they belong to the rack below.
     # Only what could be a rack or a tube standing in one takes part (not an arm above it).
-    ceiling = max(r.base_m for r in cfg.rack.rack_types) + max(t.height_m for t in cfg.tube_types.values()) + 0.015
+    ceiling = rack_ceiling_m(cfg)
     above = above[above[:, 2] < table_z + ceiling]
     if len(above) < 50:
         return RackDetection(DetectStatus.NO_RACK, NO_RACK.format(detail="nothing stands on the table"), table_z_world_m=table_z)

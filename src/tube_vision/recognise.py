@@ -28,6 +28,7 @@ from tube_vision.classifier import EMPTY_CLASS, TubeClassifier
 from tube_vision.config import VisionConfig
 from tube_vision.features import hole_grids
 from tube_vision.geometry import matrix_to_rpy, transform_points
+from tube_vision.loose import LooseTube, UnexpectedObject, find_loose_objects
 from tube_vision.rack_detect import DetectStatus, detect_racks
 
 __all__ = [
@@ -100,13 +101,24 @@ class RackRecognition:
 
 @dataclass(frozen=True)
 class Recognition:
-    """Result of :func:`recognise`."""
+    """Result of :func:`recognise`.
+
+    Attributes:
+        status, reason: the outcome and one line (also on OK: unknown holes, loose tubes, unexpected objects).
+        racks: the recognised racks.
+        tube_types: type character -> tube type name.
+        timings_s: per phase [s].
+        loose_tubes: tubes seen outside the holes (lying on the table or across a rack top).
+        unexpected_objects: clusters above the table that are neither rack, standing nor lying tube.
+    """
 
     status: RecognitionStatus
     reason: str
     racks: tuple[RackRecognition, ...] = ()
     tube_types: Mapping[str, str] = field(default_factory=dict)
     timings_s: Mapping[str, float] = field(default_factory=dict)
+    loose_tubes: tuple[LooseTube, ...] = ()
+    unexpected_objects: tuple[UnexpectedObject, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -120,7 +132,11 @@ class Recognition:
         raise KeyError(f"no rack {name!r}; seen: {', '.join(r.name for r in self.racks) or 'none'}")
 
     def to_problem(self) -> Problem:
-        """The racks as a :class:`tube_common.problem.Problem` (no goal; ``pose`` and confidences as extra keys)."""
+        """The racks as a :class:`tube_common.problem.Problem` (no goal; ``pose`` and confidences as extra keys).
+
+        The top-level extra key ``loose_tubes`` lists the tubes seen outside the holes (an empty
+        list when there are none): ``{xyz [m], yaw_rad, length_m, type ("1".. or None), on}``.
+        """
         racks = tuple(
             RackProblem(
                 name=r.name,
@@ -136,14 +152,16 @@ class Recognition:
             )
             for r in self.racks
         )
-        return Problem(racks=racks, tube_types=dict(self.tube_types))
+        return Problem(racks=racks, tube_types=dict(self.tube_types),
+                       extra={"loose_tubes": [t.to_dict() for t in self.loose_tubes]})
 
     def to_state_yaml(self) -> str:
         """The problem format (``spec/problem-format.md``) of what was seen.
 
         Each rack carries ``pose`` (``T_world_rack`` as xyz [m] and rpy [rad]), ``fit_score``,
         ``fit_rmse_m`` and ``confidence`` (one line per row, one probability per hole); unknown
-        holes are ``?``. Empty string when nothing was recognised.
+        holes are ``?``. The top-level ``loose_tubes`` lists tubes outside the holes (see
+        :meth:`to_problem`). Empty string when nothing was recognised.
         """
         if not self.racks:
             return ""
@@ -289,12 +307,20 @@ def recognise(points_sensor: np.ndarray, T_world_sensor: np.ndarray, cfg: Vision
             )
         )
     t3 = time.perf_counter()
-    timings = {"prepare": t1 - t0, "detect": t2 - t1, "classify": t3 - t2, "total": t3 - t0}
+    loose = find_loose_objects(det.points_world, det.table_z_world_m, [(f.rack_type, f.T_world_rack) for f in det.racks],
+                               cfg, rack_labels=names)
+    t4 = time.perf_counter()
+    timings = {"prepare": t1 - t0, "detect": t2 - t1, "classify": t3 - t2, "loose": t4 - t3, "total": t4 - t0}
     n_unknown = sum(len(r.unknown_holes) for r in racks)
-    reason = (
-        f"{n_unknown} hole(s) unknown (unseen, or confidence below {cfg.confidence_threshold:.2f})" if n_unknown else ""
-    )
-    return Recognition(RecognitionStatus.OK, reason, tuple(racks), chars, timings)
+    parts = []
+    if n_unknown:
+        parts.append(f"{n_unknown} hole(s) unknown (unseen, or confidence below {cfg.confidence_threshold:.2f})")
+    if loose.tubes:
+        parts.append(f"{len(loose.tubes)} tube(s) outside the holes: " + "; ".join(t.describe() for t in loose.tubes))
+    if loose.unexpected:
+        parts.append(f"{len(loose.unexpected)} unexpected object(s), neither rack nor tube: "
+                     + "; ".join(u.describe() for u in loose.unexpected))
+    return Recognition(RecognitionStatus.OK, "; ".join(parts), tuple(racks), chars, timings, loose.tubes, loose.unexpected)
 
 
 def goal_from_recognition(rec: Recognition, rack_name: str) -> tuple[tuple[str, ...] | None, str]:

@@ -19,7 +19,7 @@ from tube_common.config import RackType, TubeType
 from tube_common.errors import SceneError
 from tube_vision.geometry import make_transform, quaternion_from_matrix
 
-__all__ = ["RackPlacement", "SyntheticCell", "rack_wall_boxes"]
+__all__ = ["RackPlacement", "LooseTubePlacement", "BoxPlacement", "SyntheticCell", "rack_wall_boxes", "lying_tube_pose"]
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,48 @@ class RackPlacement:
     rack_type: RackType
     T_world_rack: np.ndarray
     rows: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LooseTubePlacement:
+    """A tube outside any hole: its type character and pose ``T_world_tube`` (4, 4).
+
+    The tube frame has its origin at the centre of the tube's bottom and z along the tube
+    towards the cap (as for a tube standing in a hole); see :func:`lying_tube_pose`.
+    """
+
+    type_char: str
+    T_world_tube: np.ndarray
+
+
+@dataclass(frozen=True)
+class BoxPlacement:
+    """An opaque box standing on the table (e.g. something that is neither rack nor tube).
+
+    Attributes:
+        center_xy_world_m: centre of its footprint [m].
+        size_m: (x, y, z) size [m]; it stands on the table (z = 0).
+        yaw_rad: rotation about the vertical [rad].
+    """
+
+    center_xy_world_m: tuple[float, float]
+    size_m: tuple[float, float, float]
+    yaw_rad: float = 0.0
+
+
+def lying_tube_pose(bottom_xy_world_m: Sequence[float], yaw_rad: float, radius_m: float, support_z_world_m: float = 0.0) -> np.ndarray:
+    """Pose ``T_world_tube`` of a tube lying on a horizontal surface.
+
+    Args:
+        bottom_xy_world_m: where the centre of the tube's bottom is, in the plane [m].
+        yaw_rad: direction from the bottom to the cap, about the vertical [rad].
+        radius_m: the tube's body radius [m] (its axis lies this high above the surface).
+        support_z_world_m: height of the surface it lies on [m] (0: the table).
+    """
+    # tube z (axis) -> world (cos yaw, sin yaw, 0): pitch +90 deg, then the yaw
+    T = make_transform((0.0, 0.0, 0.0), (0.0, 0.0, float(yaw_rad))) @ make_transform((0.0, 0.0, 0.0), (0.0, np.pi / 2.0, 0.0))
+    T[:3, 3] = (float(bottom_xy_world_m[0]), float(bottom_xy_world_m[1]), float(support_z_world_m) + float(radius_m))
+    return T
 
 
 def rack_wall_boxes(rack: RackType) -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
@@ -74,6 +116,8 @@ class SyntheticCell:
         *,
         table_center_xy_m: Sequence[float] = (0.2, 0.0),
         table_size_xy_m: Sequence[float] = (1.0, 1.2),
+        loose_tubes: Sequence[LooseTubePlacement] = (),
+        boxes: Sequence[BoxPlacement] = (),
     ) -> None:
         self.client = pb.connect(pb.DIRECT)
         self._tube_types = dict(tube_types)
@@ -83,8 +127,16 @@ class SyntheticCell:
         pb.createMultiBody(0, -1, vis, [table_center_xy_m[0], table_center_xy_m[1], -0.02], physicsClientId=c)
         self.rack_bodies: dict[str, int] = {}
         self.tube_bodies: dict[str, list[int]] = {}
+        self.loose_tube_bodies: list[int] = []
+        self.box_bodies: list[int] = []
         for placement in racks:
             self._add_rack(placement)
+        for loose in loose_tubes:
+            if loose.type_char not in self._tube_types:
+                raise SceneError(f"loose tube: no tube type for {loose.type_char!r}")
+            self.loose_tube_bodies.append(self._add_tube(np.asarray(loose.T_world_tube, dtype=float), self._tube_types[loose.type_char]))
+        for box in boxes:
+            self.box_bodies.append(self._add_box(box))
 
     def _add_rack(self, placement: RackPlacement) -> None:
         c, rack = self.client, placement.rack_type
@@ -108,13 +160,19 @@ class SyntheticCell:
                     continue
                 if ch not in self._tube_types:
                     raise SceneError(f"rack {placement.name!r} row {r}: no tube type for {ch!r}")
-                self.tube_bodies[placement.name].append(self._add_tube(T, rack, r, col, self._tube_types[ch]))
+                hx, hy, hz = rack.hole_center_in_rack(r, col)
+                self.tube_bodies[placement.name].append(self._add_tube(T @ make_transform((hx, hy, hz)), self._tube_types[ch]))
 
-    def _add_tube(self, T_world_rack: np.ndarray, rack: RackType, row: int, col: int, tube: TubeType) -> int:
+    def _add_box(self, box: BoxPlacement) -> int:
         c = self.client
-        hx, hy, hz = rack.hole_center_in_rack(row, col)
+        sx, sy, sz = (float(v) for v in box.size_m)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[sx / 2.0, sy / 2.0, sz / 2.0], rgbaColor=[0.3, 0.6, 0.3, 1.0], physicsClientId=c)
+        T = make_transform((box.center_xy_world_m[0], box.center_xy_world_m[1], sz / 2.0), (0.0, 0.0, float(box.yaw_rad)))
+        return pb.createMultiBody(0, -1, vis, T[:3, 3].tolist(), quaternion_from_matrix(T), physicsClientId=c)
+
+    def _add_tube(self, T_world_tube: np.ndarray, tube: TubeType) -> int:
+        c = self.client
         body_len = tube.height_m - tube.cap_height_m
-        T_world_tube = T_world_rack @ make_transform((hx, hy, hz))
         vis_body = pb.createVisualShape(
             pb.GEOM_CYLINDER, radius=tube.diameter_m / 2.0, length=body_len,
             visualFramePosition=[0, 0, body_len / 2.0], rgbaColor=list(tube.body_rgba), physicsClientId=c,

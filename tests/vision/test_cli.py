@@ -112,3 +112,20 @@ def test_no_rack_exits_1(tmp_path, run):
     code, _, err = run("scan", "--cloud", str(scene))
     assert code == 1 and _one_line(err).startswith("tube-vision: no_rack:")
     assert load_scan(scene).points_sensor.shape == (5000, 3)
+
+
+def test_scan_of_a_cloud_with_a_lying_tube_prints_it(tmp_path, run, vision_cfg, sensor_cfg):
+    from conftest import placement
+    from tube_vision.synthetic import LooseTubePlacement, SyntheticCell, lying_tube_pose
+    from yumi_sim.phoxi import PhoxiSim, save_scan
+
+    tube = LooseTubePlacement("2", lying_tube_pose((0.30, 0.15), 0.3, vision_cfg.tube_types["2"].diameter_m / 2.0))
+    with SyntheticCell([placement(vision_cfg)], dict(vision_cfg.tube_types), loose_tubes=[tube]) as cell:
+        scan = PhoxiSim(cell, sensor_cfg).acquire(np.random.default_rng(61))
+    saved = tmp_path / "lying.npz"
+    save_scan(saved, scan)
+    code, out, err = run("scan", "--cloud", str(saved))
+    assert code == 0, err
+    (entry,) = yaml.safe_load(out)["loose_tubes"]
+    assert entry["type"] == "2" and entry["on"] == "table"
+    assert "# 1 tube(s) outside the holes: type 2 (" in err and "mm) on the table at (0.33" in err

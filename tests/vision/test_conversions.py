@@ -94,3 +94,31 @@ def test_markers_delete_all_first_then_stable_ids():
     assert red.color.r > 0.8 and red.color.g < 0.2  # coloured by the tube type's cap
     again = recognition_markers(_recognition(), load_rack_types(), load_tube_types(), "world", genpy.Time(2))
     assert [(m.ns, m.id) for m in again.markers] == [(m.ns, m.id) for m in arr.markers]
+
+
+def test_markers_show_loose_tubes_and_unexpected_objects():
+    import dataclasses
+
+    from visualization_msgs.msg import Marker
+
+    from tube_vision.loose import LooseTube, UnexpectedObject
+
+    lying = LooseTube((0.3, 0.15, 0.008), 0.3, True, 0.1, 0.016, 0.016, "1", "table", 700)
+    unknown = LooseTube((0.5, -0.1, 0.063), 1.2, False, 0.08, 0.015, 0.015, None, "main", 400)
+    box = UnexpectedObject((0.28, -0.22, 0.015), (0.05, 0.035, 0.03), 0.4, "table", 3000)
+    rec = dataclasses.replace(_recognition(), loose_tubes=(lying, unknown), unexpected_objects=(box,))
+    arr = recognition_markers(rec, load_rack_types(), load_tube_types(), "world", genpy.Time(1))
+    assert arr.markers[0].action == Marker.DELETEALL
+    loose = [m for m in arr.markers if m.ns == "loose_tubes"]
+    assert [m.id for m in loose] == [0, 1] and all(m.type == Marker.CYLINDER for m in loose)
+    m0 = loose[0]
+    assert math.isclose(m0.scale.z, 0.1) and math.isclose(m0.pose.position.x, 0.3)
+    # the cylinder's axis (marker z) lies along the tube's yaw, horizontal
+    q = m0.pose.orientation
+    x, y, z, w = q.x, q.y, q.z, q.w
+    axis = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+    assert np.allclose(axis, [math.cos(0.3), math.sin(0.3), 0.0], atol=1e-6)
+    assert m0.color.b > 0.8  # type 1: blue cap
+    assert loose[1].color.r == 1.0 and loose[1].color.g < 0.6  # unknown type: orange
+    (cube,) = [m for m in arr.markers if m.ns == "unexpected"]
+    assert cube.type == Marker.CUBE and cube.id == 0 and math.isclose(cube.scale.z, 0.03)

@@ -60,6 +60,12 @@ VISION_CASES = [
     ("tube_types", {"x": "blue_cap_16x100"}, "type character 'x'"),
     ("tube_types", {"1": "green_cap"}, "unknown tube type 'green_cap'"),
     ("tube_types", {"1": "blue_cap_16x100", "2": "blue_cap_16x100"}, "two characters"),
+    ("loose", KeyError, "vision.loose: missing or not a mapping"),
+    ("loose.rack_margin_m", 0.5, "vision.loose.rack_margin_m"),
+    ("loose.min_points", 0, "vision.loose.min_points"),
+    ("loose.dbscan_min_points", 2.5, "vision.loose.dbscan_min_points"),
+    ("loose.length_tolerance_m", KeyError, "vision.loose.length_tolerance_m: missing"),
+    ("loose.type_length_tolerance_m", "big", "vision.loose.type_length_tolerance_m"),
 ]
 
 
