@@ -904,12 +904,23 @@ def _valid_plan(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]]) 
     return all(b == _EMPTY_B or admit[b] >> i & 1 for i, b in enumerate(cells))
 
 
-def _shorten(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]]) -> list[tuple[int, int]]:
+def _shorten(
+    start: TaskState, exp: _Expander, pairs: list[tuple[int, int]], tick: Any = None
+) -> list[tuple[int, int]]:
     """Remove detours from a valid plan; every candidate is checked by replaying the whole plan.
 
     Candidates: a tube moved twice (``a -> b`` ... ``b -> c``) becomes one move ``a -> c``
     at either of the two places (or none, if ``c == a``); a single move is dropped.
+    ``tick`` (optional) is called once per replayed candidate (a budget may stop it there).
     """
+    if tick is not None:
+        def valid(cand: list[tuple[int, int]]) -> bool:
+            tick()
+            return _valid_plan(start, exp, cand)
+    else:
+        def valid(cand: list[tuple[int, int]]) -> bool:
+            return _valid_plan(start, exp, cand)
+
     improved = True
     while improved:
         improved = False
@@ -928,7 +939,7 @@ def _shorten(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]]) -> 
                     else:
                         options = [pairs[:i] + [(a, d_j)] + middle + rest, pairs[:i] + middle + [(a, d_j)] + rest]
                     for cand in options:
-                        if _valid_plan(start, exp, cand):
+                        if valid(cand):
                             pairs = cand
                             improved = True
                             break
@@ -939,7 +950,7 @@ def _shorten(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]]) -> 
             continue
         for i in range(len(pairs)):
             cand = pairs[:i] + pairs[i + 1 :]
-            if _valid_plan(start, exp, cand):
+            if valid(cand):
                 pairs = cand
                 improved = True
                 break
@@ -1105,7 +1116,8 @@ def _best_first(  # type: ignore[no-untyped-def]
 
 _REFINE_FACTOR = 2.0  #: refinement may spend this many times the expansions that found the plan
 _REFINE_MIN = 100  #: ... but at least this many expansions
-_REFINE_SHARE = 0.5  #: ... and it stops at this share of the time budget
+_REFINE_FACTOR_WM = 0.5  #: ... with weight-map records (re-plans of the combined planner must stay fast)
+_REFINE_SHARE = 0.2  #: ... and it stops at this share of the time budget
 _REFINE_NOISE = 1.5  #: refinement climbs: random value added to the guide, uniform in [0, this)
 
 
@@ -1137,7 +1149,8 @@ def _refine(
     length exceeds the misplaced count there), climb again from that state with seeded
     noise on the guide, and splice the new suffix in when it is shorter; every splice is
     shortened by :func:`_shorten` and checked by replay. Runs within
-    :data:`_REFINE_FACTOR` times the expansions spent so far (at least
+    :data:`_REFINE_FACTOR` (with weight-map records :data:`_REFINE_FACTOR_WM`) times the
+    expansions spent so far, each replayed candidate plan counting as one (at least
     :data:`_REFINE_MIN`; budgets in expansions keep results independent of the machine's
     load) and at most until :data:`_REFINE_SHARE` of the time budget, the deadline or
     ``max_expanded``; stops early when the plan reaches the admissible ``bound``.
@@ -1146,7 +1159,8 @@ def _refine(
         The shortest valid plan found (``pairs`` itself when nothing shorter was found).
     """
     lay_admit = exp.admit
-    limit = counts["expanded"] + max(_REFINE_MIN, int(_REFINE_FACTOR * counts["expanded"]))
+    factor = _REFINE_FACTOR_WM if exp.use_wm else _REFINE_FACTOR
+    limit = counts["expanded"] + max(_REFINE_MIN, int(factor * counts["expanded"]))
     until = min(deadline, t0 + _REFINE_SHARE * timeout_s)
     rng = random.Random(len(pairs) * 7919 + bound)
 
@@ -1180,7 +1194,8 @@ def _refine(
             cand = best[:i] + suffix
             if not _valid_plan(start, exp, cand):
                 continue
-            best = _shorten(start, exp, cand)
+            best = cand
+            best = _shorten(start, exp, cand, tick)
     except _RefineOver:
         pass
     return best
