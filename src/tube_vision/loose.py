@@ -53,6 +53,8 @@ class LooseTube:
         on: ``"table"`` or the name of the rack whose top it lies on (filled in by recognition; the
             detector gives the index ``"rack:<i>"`` of the fit).
         n_points: cloud points of the cluster.
+        upright: True for a tube standing on the table or a rack top outside any hole (then
+            ``length_m`` is its height, ``yaw_rad`` 0 and ``xyz_world_m`` its centre).
     """
 
     xyz_world_m: tuple[float, float, float]
@@ -64,20 +66,41 @@ class LooseTube:
     type_char: str | None
     on: str
     n_points: int
+    upright: bool = False
+
+    @property
+    def bottom_xyz_world_m(self) -> tuple[float, float, float] | None:
+        """Centre of the tube's bottom [m] (as ``yumi_sim`` ground truth lists loose tubes); None unless ``cap_end_known``."""
+        if self.upright:
+            x, y, z = self.xyz_world_m
+            return (x, y, z - self.length_m / 2.0)
+        if not self.cap_end_known:
+            return None
+        h = self.length_m / 2.0
+        x, y, z = self.xyz_world_m
+        return (x - h * math.cos(self.yaw_rad), y - h * math.sin(self.yaw_rad), z)
 
     def to_dict(self) -> dict[str, Any]:
-        """The state-YAML entry: ``{xyz, yaw_rad, length_m, type, on}`` (metres, radians; type ``"1"`` or None)."""
+        """The state-YAML entry (metres, radians; type ``"1"`` or None; ``bottom_xyz`` None when the cap end is unknown).
+
+        ``{xyz, yaw_rad, length_m, type, on, bottom_xyz, upright}``.
+        """
+        bottom = self.bottom_xyz_world_m
         return {
             "xyz": [round(float(v), 4) for v in self.xyz_world_m],
             "yaw_rad": round(float(self.yaw_rad), 4),
             "length_m": round(float(self.length_m), 4),
             "type": self.type_char,
             "on": self.on,
+            "bottom_xyz": None if bottom is None else [round(float(v), 4) for v in bottom],
+            "upright": self.upright,
         }
 
     def describe(self) -> str:
         """One phrase, e.g. ``type 1 (100 mm) on the table at (0.300, 0.150) m``."""
         kind = f"type {self.type_char}" if self.type_char else "unknown type"
+        if self.upright:
+            kind += " upright"
         where = "the table" if self.on == "table" else f"rack {self.on}"
         x, y, _ = self.xyz_world_m
         return f"{kind} ({self.length_m * 1000:.0f} mm) on {where} at ({x:.3f}, {y:.3f}) m"
@@ -222,6 +245,7 @@ class _TubeShape:
         )
 
     def fits(self, length: float, width: float, top: float) -> bool:
+        """Lying-tube shape: length, width and top above the support [m] within the ranges."""
         return self.min_len <= length <= self.max_len and self.min_w <= width <= self.max_w and top <= self.max_top
 
 
@@ -304,6 +328,13 @@ def _measure_cluster(cluster: np.ndarray, on_rack: np.ndarray, racks, labels: Se
             xyz_world_m=(float(centre_xy[0]), float(centre_xy[1]), float(support_z + width / 2.0)), yaw_rad=float(yaw),
             cap_end_known=bool(cap_known), length_m=float(length), width_m=float(width), top_m=float(top),
             type_char=_tube_type(length, cfg), on=on, n_points=int(len(cluster)),
+        )
+    if shape.min_w <= width <= length <= shape.max_w and shape.min_len <= top <= shape.max_len:
+        # a footprint of one tube and a tube's height: a tube standing outside any hole
+        return LooseTube(
+            xyz_world_m=(float(centre_xy[0]), float(centre_xy[1]), float(support_z + top / 2.0)), yaw_rad=0.0,
+            cap_end_known=False, length_m=float(top), width_m=float(width), top_m=float(top),
+            type_char=_tube_type(top, cfg), on=on, n_points=int(len(cluster)), upright=True,
         )
     height = max(top, 0.0)
     return UnexpectedObject(

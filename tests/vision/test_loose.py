@@ -209,3 +209,48 @@ def test_a_cluster_too_long_for_any_tube_is_unexpected(vision_cfg):
     found = find_loose_objects(np.concatenate([a, b]), 0.0, [], vision_cfg)
     assert not found.tubes and len(found.unexpected) == 1
     assert abs(found.unexpected[0].size_m[0] - 2 * tube.height_m) < 0.005
+
+
+def test_a_tube_knocked_over_in_the_simulator_matches_its_ground_truth(vision_cfg, sensor_cfg, model):
+    """The full simulator: a tube leaves its hole, falls on the table and settles under physics."""
+    import pybullet as pb
+
+    from tube_vision.geometry import quaternion_from_matrix
+    from yumi_sim.scene import default_scene_path, load_scene
+    from yumi_sim.world import SimWorld
+
+    with SimWorld(load_scene(default_scene_path())) as world:
+        tid = sorted(world.tubes)[0]
+        tube = world.tubes[tid]
+        T = make_transform((0.30, 0.16, tube.tube_type.diameter_m / 2.0 + 0.001), (0.0, 0.0, 0.4))
+        T = T @ make_transform((0.0, 0.0, 0.0), (0.0, math.pi / 2.0, 0.0))
+        body_centre = T[:3, 3] + T[:3, 2] * tube.body_height_m / 2.0
+        pb.resetBasePositionAndOrientation(tube.body_id, body_centre.tolist(), quaternion_from_matrix(T), physicsClientId=world.client)
+        world.step(250)
+        truth = world.ground_truth()
+        scan = PhoxiSim(world, sensor_cfg).acquire(np.random.default_rng(56))
+    rec = recognise(scan.points_sensor, scan.T_world_sensor, vision_cfg, model)
+    assert rec.ok, rec.reason
+    assert len(rec.loose_tubes) == len(truth["loose_tubes"]) == 1
+    (found,), (gt,) = rec.loose_tubes, truth["loose_tubes"]
+    assert found.type_char == gt["type"] and found.cap_end_known
+    assert np.linalg.norm(np.asarray(found.bottom_xyz_world_m) - np.asarray(gt["xyz"])) < 0.01
+    # the racks' contents are the truth's, with the hole it left empty (or unknown)
+    for r, row in enumerate(rec.racks[0].rows):
+        for c, ch in enumerate(row):
+            assert ch in ("?", truth["racks"][0]["state"][r][c])
+
+
+def test_a_tube_standing_on_the_table_is_a_loose_tube_upright(vision_cfg, sensor_cfg):
+    rack = placement(vision_cfg)
+    tube = LooseTubePlacement("3", make_transform((0.27, -0.2, 0.0)))
+    scan = _scan(vision_cfg, sensor_cfg, [rack], [tube], seed=57)
+    det = detect_racks(transform_points(scan.T_world_sensor, scan.points_sensor), vision_cfg)
+    assert det.ok, det.reason
+    found = find_loose_objects(det.points_world, det.table_z_world_m, [(f.rack_type, f.T_world_rack) for f in det.racks], vision_cfg)
+    assert len(found.tubes) == 1 and not found.unexpected, found
+    (t,) = found.tubes
+    assert t.upright and t.type_char == "3" and t.on == "table"
+    assert np.hypot(t.xyz_world_m[0] - 0.27, t.xyz_world_m[1] + 0.2) < 0.01
+    assert np.linalg.norm(np.asarray(t.bottom_xyz_world_m) - [0.27, -0.2, 0.0]) < 0.01
+    assert "type 3 upright" in t.describe() and t.to_dict()["upright"] is True
