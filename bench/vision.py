@@ -6,7 +6,7 @@ sometimes a full or checkerboard rack), the simulated PhoXi with noise on, rende
 full simulator (``--world sim``, default) or the light synthetic cell. The scene seed stream
 (``--seed``, default 20261213) is not one used for registration (models/README.md: seeds 1 and 1001).
 
-Measured per scan: rack pose error (translation [mm], rotation [deg]) against the ground truth,
+Measured per scan: loose tubes or unexpected objects reported (none are placed: false reports), rack pose error (translation [mm], rotation [deg]) against the ground truth,
 per-hole answers against the truth (empty holes included; unknown ``?`` counts as not correct),
 recognition latency (``recognise()``: cloud to answer; the scan's rendering is reported apart).
 
@@ -58,6 +58,7 @@ def main(argv=None) -> int:
     conf_m = np.zeros((n_cls, n_cls + 1), dtype=np.int64)
     dts, drs, lat, render = [], [], [], []
     failures: dict[str, int] = {}
+    false_loose = false_unexpected = scans_false = 0  # issue 7: none are placed in these scenes
     load_start = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     t_prev = time.perf_counter()
     for i, (scene, pts) in enumerate(iter_scans(args.scans, args.seed, cfg, sensor, CELL_FACTORIES[args.world])):
@@ -65,6 +66,9 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         rec = recognise(pts, sensor.T_world_sensor, cfg, model)
         lat.append(time.perf_counter() - t0)
+        false_loose += len(rec.loose_tubes)
+        false_unexpected += len(rec.unexpected_objects)
+        scans_false += int(bool(rec.loose_tubes or rec.unexpected_objects))
         truth = "".join(scene.placement.rows)
         truth_idx = [0 if ch == "." else classes.index(cfg.tube_types[ch].name) for ch in truth]
         if not rec.ok or len(rec.racks) != 1:
@@ -107,6 +111,7 @@ def main(argv=None) -> int:
         f"| empty holes correct [%] | {100.0 * empty_row[0] / max(1, empty_row.sum()):.3f} | |",
         f"| holes wrong (confident wrong label) [%] | {100.0 * wrong / max(1, n):.3f} ({wrong}) | |",
         f"| holes unknown `?` [%] | {100.0 * unknown / max(1, n):.3f} ({unknown}) | |",
+        f"| false reports outside the holes (none placed): loose tubes / unexpected objects / scans with any | {false_loose} / {false_unexpected} / {scans_false} | 0 |",
         f"| recognition latency median / p95 / max [s] | {_pct(lat, 50):.3f} / {_pct(lat, 95):.3f} / {max(lat):.3f} | <= 1 |",
         f"| scan rendering + noise median [s] (simulated PhoXi, {sensor.width_px}x{sensor.height_px}; includes building the scene) | {_pct(render, 50):.3f} | |",
         "",

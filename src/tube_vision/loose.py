@@ -263,7 +263,7 @@ def _support(on_rack: np.ndarray, racks: Sequence[tuple[RackType, np.ndarray]], 
 def _size(cluster: np.ndarray, support_z: float) -> tuple[float, float, float, float, np.ndarray, np.ndarray, tuple[float, float], tuple[float, float]]:
     """length, width, top above the support [m], axis angle, axis, projections along it and the (low, high) ranges."""
     theta, along, across, axis = _measure(cluster)
-    a = _end_range(along)
+    a = _end_range(along, k=0)
     b = _trimmed_range(across)
     top = float(np.percentile(cluster[:, 2], 97.0)) - support_z
     return a[1] - a[0], b[1] - b[0], top, theta, axis, along, a, b

@@ -7,7 +7,10 @@ Interfaces (names are part of the product, called by tools outside the repositor
   ``--cloud-service``), recognises racks and tubes, answers ``ok``, ``message``, ``state_yaml``
   (problem format with poses and confidences, unknown holes ``?``) and typed ``racks``.
 - topic ``/tube_vision/markers`` (``visualization_msgs/MarkerArray``, latched): rack outline,
-  tubes coloured by type, unknown holes grey; DELETEALL first.
+  tubes coloured by type, unknown holes grey, tubes outside the holes (``loose_tubes``) and
+  unexpected objects (``unexpected``); DELETEALL first.
+
+Tubes outside the holes travel in ``state_yaml`` (top-level ``loose_tubes``) and the message.
 
 Configuration (``config/vision.yaml``, ``config/sensor.yaml``, the model file) is read and
 validated once at start; a bad one ends the node with one line and exit code 2.

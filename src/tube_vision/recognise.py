@@ -7,6 +7,7 @@ This is the API the arrange flow calls (ROS-free)::
     rec = recognise(points_sensor, T_world_sensor, cfg, model)
     if rec.ok:
         text = rec.to_state_yaml()          # problem format, with pose and confidences
+        rec.loose_tubes                     # tubes outside the holes (also top-level in the YAML)
 
 Expected failures come back as a :class:`Recognition` whose ``status`` says what went wrong
 (``bad_input``, ``no_rack``, ``several_racks``, ``poor_fit``) and whose ``reason`` is one line.

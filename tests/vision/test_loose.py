@@ -196,7 +196,7 @@ def test_property_size_pose_and_type_of_an_ideal_lying_tube(vision_cfg, ch, x, y
     t = found.tubes[0]
     centre = np.array([x + math.cos(yaw) * tube.height_m / 2.0, y + math.sin(yaw) * tube.height_m / 2.0])
     assert np.linalg.norm(np.asarray(t.xyz_world_m[:2]) - centre) < 0.003
-    assert abs(t.length_m - tube.height_m) < 0.006
+    assert abs(t.length_m - tube.height_m) < 0.003
     assert t.cap_end_known and abs(wrap_angle(t.yaw_rad - yaw)) < math.radians(2.0)
     assert t.type_char == ch and t.on == "table"
 
