@@ -12,7 +12,11 @@ matching none, and unexpected objects), type answers (right / unknown / wrong), 
 matched ones (centre [mm], length [mm], axis yaw [deg]; with the cap end known, the yaw's
 direction too), the time of the loose-object step and the racks' contents still right.
 
-    .venv/bin/python bench/loose_tubes.py [--scenes 60] [--seed 20261214] [--out FILE.md]
+With ``--world sim`` the scenes are the full simulator's default scene (robot at home): one or two
+tubes are taken from their holes, dropped lying on the table clear of the rack and settled under
+physics; the truth (positions, the racks' contents) comes from the physics.
+
+    .venv/bin/python bench/loose_tubes.py [--scenes 60] [--seed 20261214] [--world synthetic|sim] [--out FILE.md]
 """
 
 from __future__ import annotations
@@ -101,10 +105,83 @@ def _scene(rng, cfg):
     return RackPlacement("main", rack, T_rack, rows), loose
 
 
+def _truth(type_char, T_world_tube, h):
+    """(type, centre [m], yaw of bottom->cap [rad], height [m], lies over the rack top)."""
+    T = np.asarray(T_world_tube)
+    return (type_char, T[:3, 3] + T[:3, 2] * h / 2.0, math.atan2(T[1, 2], T[0, 2]), h, T[2, 3] > 0.03)
+
+
+def _synthetic_scenes(rng, cfg, sensor, model, args):
+    for k in range(args.scenes):
+        rack, loose = _scene(rng, cfg)
+        with SyntheticCell([rack], dict(cfg.tube_types), loose_tubes=loose) as cell:
+            scan = PhoxiSim(cell, sensor).acquire(np.random.default_rng(args.seed + k))
+        rec = recognise(scan.points_sensor, scan.T_world_sensor, cfg, model)
+        truths = [_truth(lt.type_char, lt.T_world_tube, cfg.tube_types[lt.type_char].height_m) for lt in loose]
+        yield rec, truths, rack.rows
+
+
+def _sim_scenes(rng, cfg, sensor, model, args):
+    """The full simulator (robot at home, default scene): 1-2 tubes taken from their holes, dropped
+    lying on the table clear of the rack, settled under physics; truth from the physics."""
+    import pybullet as pb
+
+    from tube_vision.geometry import quaternion_from_matrix
+    from yumi_sim.scene import default_scene_path, load_scene
+    from yumi_sim.world import SimWorld
+
+    scene = load_scene(default_scene_path())
+    for k in range(args.scenes):
+        with SimWorld(scene) as world:
+            name = scene.racks[0].name
+            rack_type = scene.racks[0].rack_type
+            T_rack = world.T_world_rack(name)
+            ids = sorted(world.tubes)
+            n_loose = int(rng.integers(1, 3))
+            segs, moved = [], []
+            for tid in rng.choice(ids, size=n_loose, replace=False):
+                tube = world.tubes[str(tid)]
+                h = tube.tube_type.height_m
+                for _ in range(200):
+                    b = (rng.uniform(0.2, 0.58), rng.uniform(-0.3, 0.3))
+                    yaw = rng.uniform(-math.pi, math.pi)
+                    seg = _segment(b, yaw, h)
+                    if seg[:, 0].min() < 0.2 or seg[:, 0].max() > 0.58 or np.abs(seg[:, 1]).max() > 0.3:
+                        continue
+                    if not _clear_of_rack(seg, rack_type, T_rack, 0.015):
+                        continue
+                    if any(np.min(np.linalg.norm(seg[:, None] - s_[None], axis=2)) < 0.03 for s_ in segs):
+                        continue
+                    T = lying_tube_pose(b, yaw, tube.tube_type.diameter_m / 2.0 + 0.001)
+                    centre = T[:3, 3] + T[:3, 2] * tube.body_height_m / 2.0
+                    pb.resetBasePositionAndOrientation(tube.body_id, centre.tolist(), quaternion_from_matrix(T),
+                                                       physicsClientId=world.client)
+                    pb.resetBaseVelocity(tube.body_id, [0, 0, 0], [0, 0, 0], physicsClientId=world.client)
+                    segs.append(seg)
+                    moved.append(str(tid))
+                    break
+            world.step(250)
+            truth = world.ground_truth()
+            truths = []
+            for tid in moved:
+                bottom, orn = world.tube_pose_world(tid)
+                T = np.eye(4)
+                T[:3, :3] = np.asarray(pb.getMatrixFromQuaternion(orn)).reshape(3, 3)
+                T[:3, 3] = bottom
+                truths.append(_truth(world.tubes[tid].type_char, T, world.tubes[tid].tube_type.height_m))
+            scan = PhoxiSim(world, sensor).acquire(np.random.default_rng(args.seed + k))
+        assert len(truth["loose_tubes"]) == len(moved), truth["loose_tubes"]
+        rec = recognise(scan.points_sensor, scan.T_world_sensor, cfg, model)
+        yield rec, truths, tuple(truth["racks"][0]["state"])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=60)
     ap.add_argument("--seed", type=int, default=20261214)
+    ap.add_argument("--world", choices=("synthetic", "sim"), default="synthetic",
+                    help="synthetic: the light cell (random racks, tubes on the table or across the rack top); "
+                         "sim: the full simulator, tubes knocked onto the table under physics")
     ap.add_argument("--out", help="also write the report (Markdown) to this file")
     args = ap.parse_args(argv)
     use_one_thread()
@@ -120,21 +197,13 @@ def main(argv=None) -> int:
     n_fp_scenes = 0
     racks_wrong = 0
     not_ok = 0
-    for k in range(args.scenes):
-        rack, loose = _scene(rng, cfg)
-        with SyntheticCell([rack], dict(cfg.tube_types), loose_tubes=loose) as cell:
-            scan = PhoxiSim(cell, sensor).acquire(np.random.default_rng(args.seed + k))
-        rec = recognise(scan.points_sensor, scan.T_world_sensor, cfg, model)
+    scenes = _synthetic_scenes if args.world == "synthetic" else _sim_scenes
+    for k, (rec, truths, truth_rows) in enumerate(scenes(rng, cfg, sensor, model, args)):
         if not rec.ok:
             not_ok += 1
-            n_true += len(loose)
+            n_true += len(truths)
             continue
         lat.append(rec.timings_s.get("loose", float("nan")))
-        truths = []
-        for lt in loose:
-            h = cfg.tube_types[lt.type_char].height_m
-            T = lt.T_world_tube
-            truths.append((lt, T[:3, 3] + T[:3, 2] * h / 2.0, math.atan2(T[1, 2], T[0, 2]), h, T[2, 3] > 0.03))
         n_true += len(truths)
         n_true_rack += sum(1 for t in truths if t[4])
         n_true_table += sum(1 for t in truths if not t[4])
@@ -147,7 +216,7 @@ def main(argv=None) -> int:
                 continue
             used_f.add(i)
             used_t.add(j)
-            f, (lt, centre, yaw, h, top) = rec.loose_tubes[i], truths[j]
+            f, (type_char, centre, yaw, h, top) = rec.loose_tubes[i], truths[j]
             n_found += 1
             n_found_rack += int(top)
             n_found_table += int(not top)
@@ -157,17 +226,18 @@ def main(argv=None) -> int:
             if f.cap_end_known:
                 cap_known += 1
                 cap_right += int(abs(wrap_angle(f.yaw_rad - yaw)) < math.pi / 2.0)
-            key = "unknown" if f.type_char is None else ("right" if f.type_char == lt.type_char else "wrong")
+            key = "unknown" if f.type_char is None else ("right" if f.type_char == type_char else "wrong")
             types[key] += 1
         fp = len(rec.loose_tubes) - len(used_f)
         n_fp += fp
         n_unexp += len(rec.unexpected_objects)
         n_fp_scenes += int(fp > 0 or len(rec.unexpected_objects) > 0)
-        truth_rows = rack.rows
         got = rec.racks[0].rows
         racks_wrong += sum(1 for r in range(len(got)) for c in range(len(got[r])) if got[r][c] not in ("?", truth_rows[r][c]))
     lines = [
-        f"# Loose-tube detection: {args.scenes} scenes (seed {args.seed}), synthetic cell, simulated PhoXi with noise",
+        f"# Loose-tube detection: {args.scenes} scenes (seed {args.seed}), {args.world} world, simulated PhoXi with noise",
+        "",
+        f"`.venv/bin/python bench/loose_tubes.py --scenes {args.scenes} --seed {args.seed} --world {args.world}`",
         "",
         f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.processor() or platform.machine()}, python {platform.python_version()}",
         "",
