@@ -116,6 +116,8 @@ class UnexpectedObject:
         yaw_rad: direction of its length about the vertical [rad], in (-pi/2, pi/2].
         on: ``"table"`` or the rack it is over.
         n_points: cloud points of the cluster.
+        hole: (row, col) when it is one tube's footprint over that hole of the rack ``on``: a tube
+            sticking out of its hole (not seated), else None.
     """
 
     center_xyz_world_m: tuple[float, float, float]
@@ -123,12 +125,15 @@ class UnexpectedObject:
     yaw_rad: float
     on: str
     n_points: int
+    hole: tuple[int, int] | None = None
 
     def describe(self) -> str:
         """One phrase, e.g. ``40 x 30 x 25 mm at (0.600, -0.200) m``."""
         x, y, _ = self.center_xyz_world_m
         a, b, c = (v * 1000 for v in self.size_m)
         where = "" if self.on == "table" else f" over rack {self.on}"
+        if self.hole is not None:
+            where = f" over hole ({self.hole[0]}, {self.hole[1]}) of rack {self.on} (a tube not seated?)"
         return f"{a:.0f} x {b:.0f} x {c:.0f} mm at ({x:.3f}, {y:.3f}) m{where}"
 
 
@@ -281,8 +286,9 @@ def _merge_fragments(members: list[np.ndarray], pts: np.ndarray, on_rack: np.nda
         length, width, top, *_ = _size(pts[idx], z)
         return shape.fits(length, width, top)
 
-    items = [m for m in members if len(m)]
-    alone = [tube_like(m) if len(m) >= 3 else False for m in items]
+    tiny = [m for m in members if 0 < len(m) < 3]  # one or two points: noise, never a fragment
+    items = [m for m in members if len(m) >= 3]
+    alone = [tube_like(m) for m in items]
     changed = True
     while changed and len(items) > 1:
         changed = False
@@ -305,7 +311,7 @@ def _merge_fragments(members: list[np.ndarray], pts: np.ndarray, on_rack: np.nda
                     break
             if changed:
                 break
-    return items
+    return items + tiny
 
 
 def _measure_cluster(cluster: np.ndarray, on_rack: np.ndarray, racks, labels: Sequence[str], table_z: float,
@@ -329,7 +335,17 @@ def _measure_cluster(cluster: np.ndarray, on_rack: np.ndarray, racks, labels: Se
             cap_end_known=bool(cap_known), length_m=float(length), width_m=float(width), top_m=float(top),
             type_char=_tube_type(length, cfg), on=on, n_points=int(len(cluster)),
         )
-    if shape.min_w <= width <= length <= shape.max_w and shape.min_len <= top <= shape.max_len:
+    one_footprint = shape.min_w <= width <= length <= shape.max_w
+    if one_footprint and ri >= 0:
+        hole = _hole_under(centre_xy, *racks[ri])
+        if hole is not None:  # over a hole but not explained as seated in it: sticking out
+            height = max(top, 0.0)
+            return UnexpectedObject(
+                center_xyz_world_m=(float(centre_xy[0]), float(centre_xy[1]), float(support_z + height / 2.0)),
+                size_m=(float(length), float(width), float(height)), yaw_rad=float(_half_turn(theta)), on=on,
+                n_points=int(len(cluster)), hole=hole,
+            )
+    if one_footprint and shape.min_len <= top <= shape.max_len:
         # a footprint of one tube and a tube's height: a tube standing outside any hole
         return LooseTube(
             xyz_world_m=(float(centre_xy[0]), float(centre_xy[1]), float(support_z + top / 2.0)), yaw_rad=0.0,
@@ -342,6 +358,19 @@ def _measure_cluster(cluster: np.ndarray, on_rack: np.ndarray, racks, labels: Se
         size_m=(float(length), float(width), float(height)), yaw_rad=float(_half_turn(theta)), on=on,
         n_points=int(len(cluster)),
     )
+
+
+def _hole_under(xy_world: np.ndarray, rack: RackType, T_world_rack: np.ndarray) -> tuple[int, int] | None:
+    """(row, col) of the rack's hole cell that contains the point (x, y) [m], or None."""
+    p = invert_transform(np.asarray(T_world_rack, dtype=float)) @ np.array([xy_world[0], xy_world[1], 0.0, 1.0])
+    col = int(round(p[0] / rack.pitch_x_m + (rack.cols - 1) / 2.0))
+    row = int(round((rack.rows - 1) / 2.0 - p[1] / rack.pitch_y_m))
+    if not (0 <= row < rack.rows and 0 <= col < rack.cols):
+        return None
+    hx, hy, _ = rack.hole_center_in_rack(row, col)
+    if abs(p[0] - hx) > rack.hole_x_m / 2.0 or abs(p[1] - hy) > rack.hole_y_m / 2.0:
+        return None
+    return row, col
 
 
 def _half_turn(yaw: float) -> float:

@@ -254,3 +254,17 @@ def test_a_tube_standing_on_the_table_is_a_loose_tube_upright(vision_cfg, sensor
     assert np.hypot(t.xyz_world_m[0] - 0.27, t.xyz_world_m[1] + 0.2) < 0.01
     assert np.linalg.norm(np.asarray(t.bottom_xyz_world_m) - [0.27, -0.2, 0.0]) < 0.01
     assert "type 3 upright" in t.describe() and t.to_dict()["upright"] is True
+
+
+def test_a_tube_sticking_out_of_its_hole_is_unexpected_over_that_hole(vision_cfg, sensor_cfg, model):
+    rack = placement(vision_cfg, rows=OPEN_MIDDLE)
+    rt = rack.rack_type
+    hx, hy, hz = rt.hole_center_in_rack(2, 4)
+    raised = LooseTubePlacement("1", rack.T_world_rack @ make_transform((hx, hy, hz + 0.012)))
+    rec = recognise(*_fields(_scan(vision_cfg, sensor_cfg, [rack], [raised], seed=58)), vision_cfg, model)
+    assert rec.ok, rec.reason
+    assert not rec.loose_tubes, rec.reason  # not counted as a tube outside the racks
+    (obj,) = rec.unexpected_objects
+    assert obj.hole == (2, 4) and obj.on == "main"
+    assert "over hole (2, 4) of rack main (a tube not seated?)" in rec.reason
+    assert rec.racks[0].rows[2][4] in ("?", "1")
