@@ -1116,7 +1116,9 @@ def _best_first(  # type: ignore[no-untyped-def]
 
 _REFINE_FACTOR = 2.0  #: refinement may spend this many times the expansions that found the plan
 _REFINE_MIN = 100  #: ... but at least this many expansions
-_REFINE_FACTOR_WM = 0.5  #: ... with weight-map records (re-plans of the combined planner must stay fast)
+#: ... with weight-map records: off (re-plans of the combined planner must stay fast; at 0.5
+#: their median time per call was 2.5 times that without refinement)
+_REFINE_FACTOR_WM = 0.0
 _REFINE_SHARE = 0.2  #: ... and it stops at this share of the time budget
 _REFINE_NOISE = 1.5  #: refinement climbs: random value added to the guide, uniform in [0, this)
 
@@ -1149,7 +1151,7 @@ def _refine(
     length exceeds the misplaced count there), climb again from that state with seeded
     noise on the guide, and splice the new suffix in when it is shorter; every splice is
     shortened by :func:`_shorten` and checked by replay. Runs within
-    :data:`_REFINE_FACTOR` (with weight-map records :data:`_REFINE_FACTOR_WM`) times the
+    :data:`_REFINE_FACTOR` (with weight-map records :data:`_REFINE_FACTOR_WM`: off) times the
     expansions spent so far, each replayed candidate plan counting as one (at least
     :data:`_REFINE_MIN`; budgets in expansions keep results independent of the machine's
     load) and at most until :data:`_REFINE_SHARE` of the time budget, the deadline or
@@ -1160,6 +1162,8 @@ def _refine(
     """
     lay_admit = exp.admit
     factor = _REFINE_FACTOR_WM if exp.use_wm else _REFINE_FACTOR
+    if factor <= 0:
+        return pairs
     limit = counts["expanded"] + max(_REFINE_MIN, int(factor * counts["expanded"]))
     until = min(deadline, t0 + _REFINE_SHARE * timeout_s)
     rng = random.Random(len(pairs) * 7919 + bound)
