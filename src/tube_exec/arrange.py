@@ -49,6 +49,8 @@ class Observation:
         racks: rack name -> rows.
         state_yaml: the same in the problem format, with poses (what the planner is given).
         loose_tubes: tubes seen outside any hole (on the table or lying on a rack).
+        unexpected_objects: other things seen in the workspace, one phrase each (a box, a hand,
+            a tube sticking out of its hole): the planner does not know them, so nothing moves.
     """
 
     ok: bool
@@ -56,6 +58,7 @@ class Observation:
     racks: Mapping[str, Grid] = field(default_factory=dict)
     state_yaml: str = ""
     loose_tubes: int = 0
+    unexpected_objects: tuple[str, ...] = ()
 
     @property
     def unknown_holes(self) -> list[tuple[str, int, int]]:
@@ -238,7 +241,8 @@ class ArrangeJob:
                     return obs
                 continue
             for prev in scans[:-1]:
-                if prev.ok and dict(prev.racks) == dict(obs.racks) and prev.loose_tubes == obs.loose_tubes:
+                if (prev.ok and dict(prev.racks) == dict(obs.racks) and prev.loose_tubes == obs.loose_tubes
+                        and prev.unexpected_objects == obs.unexpected_objects):
                     return obs
         return scans[-1]
 
@@ -312,6 +316,12 @@ class ArrangeJob:
                     f"{self._settings.max_rescans + 2} scans; stopped safely",
                     n_moves, n_replans, faults, obs)
             seen = _count_tubes(obs.racks) + obs.loose_tubes
+            if obs.unexpected_objects:
+                what = "; ".join(obs.unexpected_objects[:3])
+                return self._report(
+                    job_id, t0, False,
+                    f"{len(obs.unexpected_objects)} unexpected object(s) in the workspace ({what}): remove them "
+                    f"and call again; stopped safely", n_moves, n_replans, faults, obs)
             if obs.loose_tubes:
                 return self._report(
                     job_id, t0, False,

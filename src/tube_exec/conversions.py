@@ -26,7 +26,7 @@ def observation_from_state_yaml(ok: bool, message: str, state_yaml: str) -> Obse
     """Build an :class:`Observation` from a recognition's ``state_yaml`` (problem format).
 
     Unknown holes are ``?``; ``loose_tubes`` at the top level is a count or a list of tubes seen
-    outside any hole.
+    outside any hole; ``unexpected_objects`` a list of other things seen (each described).
     """
     if not ok:
         return Observation(ok=False, message=message, state_yaml=state_yaml)
@@ -41,9 +41,13 @@ def observation_from_state_yaml(ok: bool, message: str, state_yaml: str) -> Obse
         racks[str(rack.get("name"))] = rows
     loose = doc.get("loose_tubes", 0)
     n_loose = len(loose) if isinstance(loose, list) else int(loose or 0)
+    unexpected = doc.get("unexpected_objects") or []
+    objects = tuple(str(u.get("what", u)) if isinstance(u, dict) else str(u) for u in unexpected) \
+        if isinstance(unexpected, list) else ()
     if not racks:
         return Observation(ok=False, message=message or "no rack seen", state_yaml=state_yaml)
-    return Observation(ok=True, message=message, racks=racks, state_yaml=state_yaml, loose_tubes=n_loose)
+    return Observation(ok=True, message=message, racks=racks, state_yaml=state_yaml, loose_tubes=n_loose,
+                       unexpected_objects=objects)
 
 
 def goals_to_yaml(goals: Mapping[str, tuple[str, ...]]) -> str:

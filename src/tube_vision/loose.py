@@ -127,6 +127,17 @@ class UnexpectedObject:
     n_points: int
     hole: tuple[int, int] | None = None
 
+    def to_dict(self) -> dict:
+        """Plain values for the state YAML's ``unexpected_objects`` (units in the keys)."""
+        return {
+            "xyz": [round(float(v), 4) for v in self.center_xyz_world_m],
+            "size_m": [round(float(v), 4) for v in self.size_m],
+            "yaw_rad": round(float(self.yaw_rad), 4),
+            "on": self.on,
+            "hole": list(self.hole) if self.hole is not None else None,
+            "what": self.describe(),
+        }
+
     def describe(self) -> str:
         """One phrase, e.g. ``40 x 30 x 25 mm at (0.600, -0.200) m``."""
         x, y, _ = self.center_xyz_world_m

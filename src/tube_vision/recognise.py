@@ -136,7 +136,8 @@ class Recognition:
         """The racks as a :class:`tube_common.problem.Problem` (no goal; ``pose`` and confidences as extra keys).
 
         The top-level extra key ``loose_tubes`` lists the tubes seen outside the holes (an empty
-        list when there are none): ``{xyz [m], yaw_rad, length_m, type ("1".. or None), on}``.
+        list when there are none): ``{xyz [m], yaw_rad, length_m, type ("1".. or None), on}``;
+        ``unexpected_objects`` the other clusters: ``{xyz [m], size_m, yaw_rad, on, hole, what}``.
         """
         racks = tuple(
             RackProblem(
@@ -154,7 +155,8 @@ class Recognition:
             for r in self.racks
         )
         return Problem(racks=racks, tube_types=dict(self.tube_types),
-                       extra={"loose_tubes": [t.to_dict() for t in self.loose_tubes]})
+                       extra={"loose_tubes": [t.to_dict() for t in self.loose_tubes],
+                              "unexpected_objects": [u.to_dict() for u in self.unexpected_objects]})
 
     def to_state_yaml(self) -> str:
         """The problem format (``spec/problem-format.md``) of what was seen.

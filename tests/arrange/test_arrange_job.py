@@ -36,6 +36,7 @@ class Cell:
         self.faults = dict(faults or {})
         self.attempts = 0
         self.loose = 0
+        self.unexpected: tuple[str, ...] = ()
         self.phantom: tuple[str, int, int, str] | None = None
         self.recovered = 0
 
@@ -50,7 +51,7 @@ class Cell:
         yaml_text = "racks:\n" + "".join(
             f"- name: {n}\n  state: |\n" + "".join(f"    {row}\n" for row in rows) for n, rows in racks.items()
         )
-        return Observation(True, "", racks, yaml_text, self.loose)
+        return Observation(True, "", racks, yaml_text, self.loose, self.unexpected)
 
     # Executor
     def execute(self, move: MovePlan, cancel: threading.Event) -> StepOutcome:
@@ -170,6 +171,15 @@ def test_tube_on_the_table_is_reported_never_ignored(tmp_path):
     report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL))
     assert not report.success
     assert report.message.startswith("1 tube(s) lie outside the racks' holes")
+
+
+def test_an_unexpected_object_stops_the_job_before_anything_moves(tmp_path):
+    cell = Cell({"main": START})
+    cell.unexpected = ("50 x 35 x 30 mm at (0.280, -0.220) m",)
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL))
+    assert not report.success and report.n_moves == 0 and cell.attempts == 0
+    assert report.message == ("1 unexpected object(s) in the workspace (50 x 35 x 30 mm at (0.280, -0.220) m): "
+                              "remove them and call again; stopped safely")
 
 
 def test_bad_goal_moves_nothing(tmp_path):

@@ -134,7 +134,13 @@ def test_something_neither_rack_nor_tube_is_reported_as_unexpected(vision_cfg, s
     assert abs(obj.size_m[0] - 0.05) < 0.006 and abs(obj.size_m[1] - 0.035) < 0.006 and abs(obj.size_m[2] - 0.03) < 0.004
     assert rec.reason.startswith("1 unexpected object(s), neither rack nor tube: ")
     assert rec.reason.endswith(" x 30 mm at (0.280, -0.220) m")
-    assert yaml.safe_load(rec.to_state_yaml())["loose_tubes"] == []
+    doc = yaml.safe_load(rec.to_state_yaml())
+    assert doc["loose_tubes"] == []
+    (entry,) = doc["unexpected_objects"]
+    assert entry["on"] == "table" and entry["hole"] is None and entry["what"] == obj.describe()
+    # the executive sees it (and stops before anything moves, tests/arrange)
+    obs = observation_from_state_yaml(True, rec.reason, rec.to_state_yaml())
+    assert obs.ok and obs.unexpected_objects == (obj.describe(),)
 
 
 def test_no_false_positives_with_tubes_standing_in_the_racks(vision_cfg, sensor_cfg):
