@@ -313,7 +313,8 @@ class ArrangeJob:
                 return self._report(
                     job_id, t0, False,
                     f"cannot tell what stands in {len(obs.unknown_holes)} hole(s) ({holes}) after "
-                    f"{self._settings.max_rescans + 2} scans; stopped safely",
+                    f"{self._settings.max_rescans + 2} scans (a tube leaning or not seated, or the hole hidden): "
+                    f"check the hole(s) and call again; stopped safely",
                     n_moves, n_replans, faults, obs)
             seen = _count_tubes(obs.racks) + obs.loose_tubes
             if obs.unexpected_objects:
