@@ -19,7 +19,7 @@ it as well as against ``m``.
 
 from __future__ import annotations
 
-from tube_planner_daemon.task.state import PATTERNS, TaskState, accessible_mask
+from tube_planner_daemon.task.state import PATTERNS, TaskState, _bits, accessible_mask
 
 __all__ = ["blocker_bound", "blocker_constraints", "home_constraints", "plan_lower_bound"]
 
@@ -191,12 +191,6 @@ def blocker_bound(state: TaskState, max_nodes: int = _MAX_NODES) -> int:
         return proved + 1
     return k
 
-
-def _bits(x: int):  # type: ignore[no-untyped-def]
-    while x:
-        low = x & -x
-        yield low.bit_length() - 1
-        x ^= low
 
 
 def plan_lower_bound(state: TaskState) -> int:

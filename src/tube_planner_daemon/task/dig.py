@@ -22,7 +22,7 @@ from __future__ import annotations
 import heapq
 from typing import Any, Callable
 
-from tube_planner_daemon.task.state import PATTERNS, RackLayout, accessible_mask
+from tube_planner_daemon.task.state import PATTERNS, RackLayout, _bits, accessible_mask
 
 __all__ = ["dig_out", "refillable", "removal_set"]
 
@@ -270,9 +270,3 @@ def _build(
         return None
     return seq
 
-
-def _bits(x: int):  # type: ignore[no-untyped-def]
-    while x:
-        low = x & -x
-        yield low.bit_length() - 1
-        x ^= low

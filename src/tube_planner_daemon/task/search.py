@@ -44,7 +44,7 @@ from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.dig import dig_out
 from tube_planner_daemon.task.fill import end_fill_problem, fill_shortfall
 from tube_planner_daemon.task.frozen import frozen_mask, frozen_problem
-from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, accessible_mask
+from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, _bits, accessible_mask
 from tube_planner_daemon.task.weights import WeightMap
 
 __all__ = [
@@ -568,12 +568,6 @@ class _Expander:
             total += best
         return total
 
-
-def _bits(x: int):  # type: ignore[no-untyped-def]
-    while x:
-        low = x & -x
-        yield low.bit_length() - 1
-        x ^= low
 
 
 def _plan_moves(start: TaskState, pairs: list[tuple[int, int]]) -> tuple[TaskMove, ...]:
