@@ -1,6 +1,8 @@
 """The combined task and motion planner with backward updates (seed Figure 1, Text S4-S5).
 
-Hierarchy: the task planner proposes logical moves (TP); for each, grasp reasoning finds common
+Hierarchy: the task planner proposes logical moves (TP: with the gripper's footprint,
+:mod:`tube_planner_daemon.footprint_task`, else the simple filters,
+:mod:`tube_planner_daemon.task`); for each, grasp reasoning finds common
 grasps and their configuration pairs (GR); motion planning connects them (MP). Backward updates:
 
 - a failed GR records the move in the weight map and re-plans the task from the present state
@@ -608,8 +610,9 @@ class CombinedPlanner:
                 local, local_state = wm.copy(), state
             tp = None
             if self.footprints and len(moves) >= next_footprint_tp:
-                # First with the gripper's footprint as a filter; the plain filters when that fails
-                # (and the footprint again only once a few more moves are planned: a smaller problem).
+                # First the task search built around the gripper's footprint (footprint_task.py); the
+                # simple-filter task planner when that fails (and the footprint search again only once
+                # a few more moves are planned: a smaller problem).
                 next_footprint_tp = len(moves) + _FOOTPRINT_RETRY_MOVES
                 tp = plan_footprint_task(state, filt, weight_map=local,
                                          timeout_s=min(eff.footprint_task_timeout_s,
