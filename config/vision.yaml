@@ -24,8 +24,8 @@ rack:
   symmetry_margin: 0.02       # fitness difference below which two yaw candidates are a geometric tie
   reference_yaw_rad: -1.5707963  # [rad] ties (the rack's 180 deg symmetry) resolve to the rack x axis closest to this
   max_racks: 2                # more rack-sized clusters than this: "several racks"
-  names:                      # number of racks seen -> {rack name: anchor [x, y] in world [m]}; each rack
-    1: {main: [0.40, 0.0]}    # takes the name of the nearest free anchor (config/scenes/*.yaml use these)
+  names:                      # number of racks seen -> {rack name: anchor [x, y] in world [m]}; the racks take
+    1: {main: [0.40, 0.0]}    # the names that put them nearest their anchors in all (config/scenes/*.yaml use these)
     2: {source: [0.345, 0.0], target: [0.455, 0.0]}
   name_margin_m: 0.03         # [m] with several racks, the naming (sum of rack-to-anchor distances) must beat
                               # every other naming by this much, else recognition refuses: "ambiguous rack names"
