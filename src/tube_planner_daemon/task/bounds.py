@@ -19,7 +19,7 @@ it as well as against ``m``.
 
 from __future__ import annotations
 
-from tube_planner_daemon.task.state import PATTERNS, TaskState, _bits, accessible_mask
+from tube_planner_daemon.task.state import TaskState, _bits, accessible_mask, occupancy_and_right, pattern_masks
 
 __all__ = ["blocker_bound", "blocker_constraints", "home_constraints", "plan_lower_bound"]
 
@@ -35,29 +35,14 @@ def blocker_constraints(state: TaskState) -> list[tuple[int, ...]]:
     """
     lay = state.layout
     cells = state.cells
-    admit = lay.admit
-    stride = lay.stride
-    occ = right = 0
-    for i, b in enumerate(cells):
-        if b != _EMPTY_B:
-            bit = 1 << i
-            occ |= bit
-            if admit[b] & bit:
-                right |= bit
+    occ, right = occupancy_and_right(lay, cells)
     blocked = occ & ~right & ~accessible_mask(lay, occ)
     out: list[tuple[int, ...]] = []
     while blocked:
         low = blocked & -blocked
         blocked ^= low
         x = low.bit_length() - 1
-        options = []
-        for offsets in PATTERNS.values():
-            mask = 0
-            for dr, dc in offsets:
-                j = x + dr * stride + dc
-                if lay.holes[j] is not None:
-                    mask |= 1 << j
-            options.append(mask & right)
+        options = [m & right for m in pattern_masks(lay, x)]
         if all(options):
             out.append(tuple(sorted(set(options), key=lambda o: (o.bit_count(), o))))
     return out
@@ -78,7 +63,6 @@ def home_constraints(state: TaskState) -> list[tuple[int, tuple[tuple[int, ...],
     lay = state.layout
     cells = state.cells
     admit = lay.admit
-    stride = lay.stride
     occ = right = 0
     count: dict[int, int] = {}
     for i, b in enumerate(cells):
@@ -95,14 +79,7 @@ def home_constraints(state: TaskState) -> list[tuple[int, tuple[tuple[int, ...],
         free = 0
         others = []
         for h in _bits(cand):
-            options = []
-            for offsets in PATTERNS.values():
-                mask = 0
-                for dr, dc in offsets:
-                    j = h + dr * stride + dc
-                    if lay.holes[j] is not None:
-                        mask |= 1 << j
-                options.append(mask & right)
+            options = [m & right for m in pattern_masks(lay, h)]
             if not all(options):
                 free += 1
             else:

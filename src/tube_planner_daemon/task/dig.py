@@ -22,7 +22,7 @@ from __future__ import annotations
 import heapq
 from typing import Any, Callable
 
-from tube_planner_daemon.task.state import PATTERNS, RackLayout, _bits, accessible_mask
+from tube_planner_daemon.task.state import RackLayout, _bits, accessible_mask, occupancy_and_right, pattern_masks
 
 __all__ = ["dig_out", "refillable", "removal_set"]
 
@@ -30,18 +30,6 @@ _EMPTY_B = ord(".")
 _MAX_SETS = 3000  #: removal-set search: sets expanded per target tube
 _LOOSE = 4  #: ranking: a home whose blockers cannot all come back counts as this many more removals
 _REACH = 3  #: removal-set search: only tubes within this many rows and columns of the target
-
-
-def _pattern_masks(lay: RackLayout, x: int) -> list[int]:
-    out = []
-    for offsets in PATTERNS.values():
-        mask = 0
-        for dr, dc in offsets:
-            j = x + dr * lay.stride + dc
-            if lay.holes[j] is not None:
-                mask |= 1 << j
-        out.append(mask)
-    return out
 
 
 def _near(lay: RackLayout, x: int, reach: int) -> int:
@@ -77,7 +65,7 @@ def removal_set(
         the previous ones are out; ``[]`` if ``x`` is pickable now; None if no set within
         reach (:data:`_REACH` rows and columns) and budget exists.
     """
-    masks = _pattern_masks(lay, x)
+    masks = pattern_masks(lay, x)
     xb = 1 << x
     near = _near(lay, x, _REACH) & ~xb
 
@@ -161,14 +149,8 @@ def dig_out(
         holes outside the dig area), then the target into its hole. Every move passes the
         filters and the records in turn.
     """
-    admit = lay.admit
-    occ = misplaced = 0
-    for i, b in enumerate(cells):
-        if b != _EMPTY_B:
-            bit = 1 << i
-            occ |= bit
-            if not admit[b] & bit:
-                misplaced |= bit
+    occ, right = occupancy_and_right(lay, cells)
+    misplaced = occ & ~right
     plans: list[tuple[int, int, list[int], int, int]] = []
     for x in _bits(misplaced):
         xb = 1 << x
@@ -225,12 +207,12 @@ def _build(
     admitting them, then far from ``x``."""
     admit = lay.admit
     area = (1 << x) | (1 << h)
-    for m in _pattern_masks(lay, x) + _pattern_masks(lay, h):
+    for m in pattern_masks(lay, x) + pattern_masks(lay, h):
         area |= m
     soft = 0
     for y in order:
         area |= 1 << y
-        for m in _pattern_masks(lay, y):
+        for m in pattern_masks(lay, y):
             soft |= m
     c = bytearray(cells)
     o = occ

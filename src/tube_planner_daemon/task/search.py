@@ -44,7 +44,8 @@ from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.dig import dig_out
 from tube_planner_daemon.task.fill import end_fill_problem, fill_shortfall
 from tube_planner_daemon.task.frozen import frozen_mask, frozen_problem
-from tube_planner_daemon.task.state import PATTERNS, RackLayout, TaskMove, TaskState, _bits, accessible_mask
+from tube_planner_daemon.task.state import (RackLayout, TaskMove, TaskState, _bits, accessible_mask,
+                                           occupancy_and_right, pattern_masks)
 from tube_planner_daemon.task.weights import WeightMap
 
 __all__ = [
@@ -230,17 +231,6 @@ def _search(
     goal_node = -1
     goal_last: tuple[int, int] = (-1, -1)
 
-    def occupancy_and_types(cells: bytes) -> tuple[int, int]:
-        occ = 0
-        ok = 0
-        for i, b in enumerate(cells):
-            if b != _EMPTY_B:
-                bit = 1 << i
-                occ |= bit
-                if admit[b] & bit:
-                    ok |= bit
-        return occ, ok
-
     if lb == 0:
         return TaskPlanResult(TaskStatus.SOLVED, "", (), 0, 0, True, 0, time.monotonic() - t0)
 
@@ -273,7 +263,7 @@ def _search(
                 (), 0, lb, False, expanded, time.monotonic() - t0,
             )
 
-        occ, ok = occupancy_and_types(cells)
+        occ, ok = occupancy_and_right(lay, cells)
         acc = accessible_mask(lay, occ)
         pickable = acc & occ
         misplaced = occ & ~ok
@@ -385,19 +375,9 @@ class _Expander:
         self.dig_dest = False  # digging guide also counts opening a destination hole per type
         self.fill_weight = 0  # guide: cost per must-fill goal hole that cannot be filled (0: off)
         self._fill_cache: dict[tuple[int, tuple[tuple[int, int], ...]], int] = {}
-        stride = self.lay.stride
-        self.pattern_masks: dict[int, tuple[int, ...]] = {}
-        for i, hole in enumerate(self.lay.holes):
-            if hole is not None:
-                masks = []
-                for offsets in PATTERNS.values():
-                    mask = 0
-                    for dr, dc in offsets:
-                        j = i + dr * stride + dc
-                        if self.lay.holes[j] is not None:
-                            mask |= 1 << j
-                    masks.append(mask)
-                self.pattern_masks[i] = tuple(masks)
+        self.pattern_masks: dict[int, tuple[int, ...]] = {
+            i: pattern_masks(self.lay, i) for i, hole in enumerate(self.lay.holes) if hole is not None
+        }
 
     def children(
         self, cells: bytes, direct_only: bool = False

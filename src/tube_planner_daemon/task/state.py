@@ -27,7 +27,9 @@ __all__ = [
     "access_levels",
     "accessible_mask",
     "is_legal",
+    "occupancy_and_right",
     "open_patterns",
+    "pattern_masks",
 ]
 
 #: The six neighbour patterns of the simple filters, as (row offset, column offset) of the
@@ -146,6 +148,33 @@ class RackLayout:
                 row.append(chr(cells[j]) if self.holes[j] is not None else "#")
             out.append("".join(row))
         return "/".join(out)
+
+
+def pattern_masks(layout: RackLayout, i: int) -> tuple[int, ...]:
+    """Per simple-filter pattern (in :data:`PATTERNS` order), the bitboard of its holes around
+    padded index ``i`` (holes off the rack left out: they count as empty)."""
+    out = []
+    for offsets in PATTERNS.values():
+        mask = 0
+        for dr, dc in offsets:
+            j = i + dr * layout.stride + dc
+            if layout.holes[j] is not None:
+                mask |= 1 << j
+        out.append(mask)
+    return tuple(out)
+
+
+def occupancy_and_right(layout: RackLayout, cells: bytes) -> tuple[int, int]:
+    """(bitboard of occupied holes, bitboard of the tubes standing where their goal admits them)."""
+    admit = layout.admit
+    occ = right = 0
+    for i, b in enumerate(cells):
+        if b != _EMPTY_B:
+            bit = 1 << i
+            occ |= bit
+            if admit[b] & bit:
+                right |= bit
+    return occ, right
 
 
 def accessible_mask(layout: RackLayout, occ: int) -> int:
