@@ -36,6 +36,7 @@ from tube_common.errors import ConfigError
 from tube_planner_daemon.grasp_reasoning import grip_width_m
 from tube_planner_daemon.grasps import GraspCandidate, T_tube_tcp
 from tube_planner_daemon.kinematics import urdf_origin
+from tube_planner_daemon.task.grasp_filter import GraspFilter, frozen_tubes
 from tube_planner_daemon.task.weights import WeightMap
 from tube_planner_daemon.transforms import matrix_to_quaternion_xyzw, matrix_to_rpy, translation
 
@@ -244,7 +245,7 @@ def _rack_body(pb, cid: int, rt: RackType) -> int:
     return pb.createMultiBody(0.0, shape, basePosition=[0, 0, 0], physicsClientId=cid)
 
 
-class FootprintFilter:
+class FootprintFilter(GraspFilter):
     """The footprint test on the task planner's padded cells (one layout).
 
     Args:
@@ -252,17 +253,11 @@ class FootprintFilter:
         footprints: rack name -> that rack's footprint tables (racks without one are not filtered).
     """
 
+    description = "the gripper's footprint"
+
     def __init__(self, layout, footprints: Mapping[str, GripperFootprint]) -> None:
-        self.layout = layout
+        super().__init__(layout)
         index = {h: i for i, h in enumerate(layout.holes) if h is not None}
-        # per padded index: the neighbours that can block grasps there, and per type byte of the
-        # grasped tube [(neighbour index, {neighbour type byte: blocked mask})]
-        self._near: dict[int, tuple[int, ...]] = {}
-        self._tab: dict[int, dict[int, tuple[int, tuple[int, ...]]]] = {}
-        self._nbk: dict[int, dict[int, tuple[tuple[int, dict[int, int]], ...]]] = {}
-        self._last_pick: tuple[int, bytes, int, int] = (-1, b"", 0, 0)  # the search asks for one pick, many places
-        self._dcells: bytes = b""
-        self._dcache: dict[tuple[int, int], tuple[int, int]] = {}
         for i, h in enumerate(layout.holes):
             if h is None or h.rack not in footprints:
                 continue
@@ -288,111 +283,6 @@ class FootprintFilter:
             self._nbk[i] = {k: tuple(v) for k, v in byk.items()}
             self._tab[i] = {ord(ch): (t.valid, t.ring_masks) for ch, t in fp.tables.items()}
 
-    def free(self, cells: bytes, i: int, k: int, skip: int = -1) -> int:
-        """Unblocked grasps (mask) of a type-byte ``k`` tube at padded index ``i`` in ``cells``
-        (the cell ``i`` itself, and ``skip``, count as empty); -1 when the hole is not filtered or
-        ``k`` unknown."""
-        tab = self._tab.get(i)
-        if tab is None or k not in tab:
-            return -1
-        mask = 0
-        for j, per in self._nbk[i].get(k, ()):
-            b = cells[j]
-            if b != _EMPTY and j != skip:
-                mask |= per.get(b, 0)
-        return tab[k][0] & ~mask
-
-    def _place_free(self, cells: bytes, d: int, k: int, s: int) -> int:
-        """``free(cells, d, k, skip=s)``, from a per-state cache of the unskipped value and of the
-        neighbours that blocked anything (the search asks for every pick and place of one state)."""
-        if cells is not self._dcells:
-            self._dcells = cells
-            self._dcache = {}
-        hit = self._dcache.get((d, k))
-        if hit is None:
-            tab = self._tab.get(d)
-            if tab is None or k not in tab:
-                hit = (-1, 0)
-            else:
-                mask = 0
-                who = 0
-                for j, per in self._nbk[d].get(k, ()):
-                    b = cells[j]
-                    if b != _EMPTY:
-                        m = per.get(b, 0)
-                        if m:
-                            mask |= m
-                            who |= 1 << j
-                hit = (tab[k][0] & ~mask, who)
-            self._dcache[(d, k)] = hit
-        full, who = hit
-        if full < 0 or not who >> s & 1:
-            return full
-        return self.free(cells, d, k, skip=s)
-
-    def rings(self, i: int, k: int, free: int) -> int:
-        """Bit mask of the rings with at least one grasp in ``free``."""
-        out = 0
-        for r, rm in enumerate(self._tab[i][k][1]):
-            if free & rm:
-                out |= 1 << r
-        return out
-
-    def neighbours(self, i: int) -> tuple[int, ...]:
-        """Padded indices of the holes whose tubes can block grasps at ``i`` (and vice versa)."""
-        return self._near.get(i, ())
-
-    def pick_ok(self, cells: bytes, s: int) -> bool:
-        """True unless every grasp of the tube at ``s`` is blocked by its neighbours."""
-        return self.free(cells, s, cells[s]) != 0
-
-    def move_ok(self, cells: bytes, s: int, d: int) -> bool:
-        """True unless no ring has an unblocked grasp both at ``s`` (before) and at ``d`` (after)."""
-        k = cells[s]
-        last = self._last_pick
-        if last[0] == s and last[1] is cells:
-            fs, rs = last[2], last[3]
-        else:
-            fs = self.free(cells, s, k)
-            rs = self.rings(s, k, fs) if fs > 0 else 0
-            self._last_pick = (s, cells, fs, rs)
-        if fs == 0:
-            return False
-        fd = self._place_free(cells, d, k, s)
-        if fd == 0:
-            return False
-        if fs < 0 or fd < 0:
-            return True
-        return bool(rs & self.rings(d, k, fd))
-
-    def blocking(self, i: int, k: int) -> tuple[tuple[int, Mapping[int, int]], ...]:
-        """The neighbours that can block grasps of a type-byte ``k`` tube at ``i``: (padded index,
-        {neighbour type byte: grasps it blocks})."""
-        return self._nbk.get(i, {}).get(k, ())
-
-    def blockers(self, cells: bytes, s: int) -> list[int]:
-        """Neighbours of ``s`` that block grasps of its tube, best to move first: those whose removal
-        alone frees a grasp, then by the number of grasps each blocks."""
-        return self.place_blockers(cells, s, cells[s])
-
-    def place_blockers(self, cells: bytes, s: int, k: int) -> list[int]:
-        """Neighbours of ``s`` that block grasps of a type-byte ``k`` tube there, ordered as
-        :meth:`blockers`."""
-        tab = self._tab.get(s)
-        if tab is None or k not in tab:
-            return []
-        valid = tab[k][0]
-        scored = []
-        for j, per in self._nbk[s].get(k, ()):
-            b = cells[j]
-            if b == _EMPTY:
-                continue
-            own = per.get(b, 0) & valid
-            if not own:
-                continue
-            frees = self.free(cells, s, k, skip=j) != 0
-            scored.append((not frees, -bin(own).count("1"), j))
-        return [j for _, _, j in sorted(scored)]
 
 
 _CACHE: dict[tuple, GripperFootprint] = {}
@@ -410,44 +300,6 @@ def footprint_for(urdf_path: Path, rack_type: RackType, tube_types: Mapping[str,
         _CACHE[key] = fp
     return fp
 
-
-
-def frozen_tubes(filt: FootprintFilter, cells: bytes) -> list[int]:
-    """Tubes that can never be picked: each has every grasp blocked by the others of the set.
-
-    Starting from every tube, a tube that has a free grasp when only the remaining tubes stand
-    is taken out (optimistically: it may leave); what is left when none can be taken out is
-    frozen -- whatever the other tubes do, no tube of the set is ever picked first. Holes
-    without a footprint table are not examined.
-
-    Args:
-        filt: the footprint filter of the layout.
-        cells: the state's padded cells.
-
-    Returns:
-        Padded indices of the frozen tubes (empty if none).
-    """
-    work = bytearray(cells)
-    live = [i for i, b in enumerate(cells) if b != _EMPTY and filt.free(cells, i, b) == 0]
-    if not live:
-        return []
-    for i, b in enumerate(cells):
-        if b != _EMPTY and i not in live:
-            work[i] = _EMPTY
-    # the tubes that start free were taken out above; iterate for the rest
-    changed = True
-    while changed and live:
-        changed = False
-        frozen = bytes(work)
-        keep = []
-        for i in live:
-            if filt.free(frozen, i, work[i]) != 0:
-                work[i] = _EMPTY
-                changed = True
-            else:
-                keep.append(i)
-        live = keep
-    return live
 
 
 def packing_limit(filt: FootprintFilter, state, max_states: int = 20000) -> tuple[str, int, int, int] | None:

@@ -1,0 +1,223 @@
+"""Grasp filters on the task planner's padded cells: which neighbours block which grasps.
+
+A *grasp filter* answers, for a tube of type ``k`` at padded index ``i``: which of its grasps
+(a bit mask) no neighbouring tube blocks, and whether a move ``s -> d`` keeps a grasp that works
+at both ends (a common *ring*: the tube may turn about its axis between pick and place). The
+focused task search (:mod:`.focused`) plans against any grasp filter. Two exist:
+
+- :class:`SimpleFilter` -- the seed's six simple filters (``spec/problem-format.md``, Text S3)
+  as six "grasps", one per neighbour pattern, all in one ring: a pick needs one pattern empty,
+  a place one pattern empty with the picked tube already out. Exactly :func:`.state.is_legal`.
+- :class:`tube_planner_daemon.footprint.FootprintFilter` -- the gripper's real footprint,
+  tabulated in pybullet (neighbours up to three holes away, tube heights, grasp rings).
+
+Both fill the same tables; :class:`GraspFilter` holds the queries. Pure: no ROS, no pybullet.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+from tube_planner_daemon.task.state import PATTERNS, RackLayout, _TYPE_BYTES
+
+__all__ = ["GraspFilter", "SimpleFilter", "frozen_tubes"]
+
+_EMPTY = ord(".")
+
+
+class GraspFilter:
+    """Queries over per-hole grasp tables (filled by the subclasses).
+
+    Attributes (per padded index ``i`` of a hole the filter covers):
+        _near: the neighbours whose tubes can block grasps at ``i``.
+        _tab: type byte -> (grasps valid with no neighbour, per ring the grasps of that ring).
+        _nbk: type byte of the grasped tube -> [(neighbour index, {neighbour type byte: grasps it blocks})].
+    """
+
+    #: what the filter is, in messages ("no sequence of the focused moves <description> allow ...")
+    description = "the grasp filter"
+
+    def __init__(self, layout: RackLayout) -> None:
+        self.layout = layout
+        self._near: dict[int, tuple[int, ...]] = {}
+        self._tab: dict[int, dict[int, tuple[int, tuple[int, ...]]]] = {}
+        self._nbk: dict[int, dict[int, tuple[tuple[int, dict[int, int]], ...]]] = {}
+        self._last_pick: tuple[int, bytes, int, int] = (-1, b"", 0, 0)  # the search asks for one pick, many places
+        self._dcells: bytes = b""
+        self._dcache: dict[tuple[int, int], tuple[int, int]] = {}
+
+    def free(self, cells: bytes, i: int, k: int, skip: int = -1) -> int:
+        """Unblocked grasps (mask) of a type-byte ``k`` tube at padded index ``i`` in ``cells``
+        (the cell ``i`` itself, and ``skip``, count as empty); -1 when the hole is not filtered or
+        ``k`` unknown."""
+        tab = self._tab.get(i)
+        if tab is None or k not in tab:
+            return -1
+        mask = 0
+        for j, per in self._nbk[i].get(k, ()):
+            b = cells[j]
+            if b != _EMPTY and j != skip:
+                mask |= per.get(b, 0)
+        return tab[k][0] & ~mask
+
+    def _place_free(self, cells: bytes, d: int, k: int, s: int) -> int:
+        """``free(cells, d, k, skip=s)``, from a per-state cache of the unskipped value and of the
+        neighbours that blocked anything (the search asks for every pick and place of one state)."""
+        if cells is not self._dcells:
+            self._dcells = cells
+            self._dcache = {}
+        hit = self._dcache.get((d, k))
+        if hit is None:
+            tab = self._tab.get(d)
+            if tab is None or k not in tab:
+                hit = (-1, 0)
+            else:
+                mask = 0
+                who = 0
+                for j, per in self._nbk[d].get(k, ()):
+                    b = cells[j]
+                    if b != _EMPTY:
+                        m = per.get(b, 0)
+                        if m:
+                            mask |= m
+                            who |= 1 << j
+                hit = (tab[k][0] & ~mask, who)
+            self._dcache[(d, k)] = hit
+        full, who = hit
+        if full < 0 or not who >> s & 1:
+            return full
+        return self.free(cells, d, k, skip=s)
+
+    def rings(self, i: int, k: int, free: int) -> int:
+        """Bit mask of the rings with at least one grasp in ``free``."""
+        out = 0
+        for r, rm in enumerate(self._tab[i][k][1]):
+            if free & rm:
+                out |= 1 << r
+        return out
+
+    def neighbours(self, i: int) -> tuple[int, ...]:
+        """Padded indices of the holes whose tubes can block grasps at ``i`` (and vice versa)."""
+        return self._near.get(i, ())
+
+    def pick_ok(self, cells: bytes, s: int) -> bool:
+        """True unless every grasp of the tube at ``s`` is blocked by its neighbours."""
+        return self.free(cells, s, cells[s]) != 0
+
+    def move_ok(self, cells: bytes, s: int, d: int) -> bool:
+        """True unless no ring has an unblocked grasp both at ``s`` (before) and at ``d`` (after)."""
+        k = cells[s]
+        last = self._last_pick
+        if last[0] == s and last[1] is cells:
+            fs, rs = last[2], last[3]
+        else:
+            fs = self.free(cells, s, k)
+            rs = self.rings(s, k, fs) if fs > 0 else 0
+            self._last_pick = (s, cells, fs, rs)
+        if fs == 0:
+            return False
+        fd = self._place_free(cells, d, k, s)
+        if fd == 0:
+            return False
+        if fs < 0 or fd < 0:
+            return True
+        return bool(rs & self.rings(d, k, fd))
+
+    def blocking(self, i: int, k: int) -> tuple[tuple[int, Mapping[int, int]], ...]:
+        """The neighbours that can block grasps of a type-byte ``k`` tube at ``i``: (padded index,
+        {neighbour type byte: grasps it blocks})."""
+        return self._nbk.get(i, {}).get(k, ())
+
+    def blockers(self, cells: bytes, s: int) -> list[int]:
+        """Neighbours of ``s`` that block grasps of its tube, best to move first: those whose removal
+        alone frees a grasp, then by the number of grasps each blocks."""
+        return self.place_blockers(cells, s, cells[s])
+
+    def place_blockers(self, cells: bytes, s: int, k: int) -> list[int]:
+        """Neighbours of ``s`` that block grasps of a type-byte ``k`` tube there, ordered as
+        :meth:`blockers`."""
+        tab = self._tab.get(s)
+        if tab is None or k not in tab:
+            return []
+        valid = tab[k][0]
+        scored = []
+        for j, per in self._nbk[s].get(k, ()):
+            b = cells[j]
+            if b == _EMPTY:
+                continue
+            own = per.get(b, 0) & valid
+            if not own:
+                continue
+            frees = self.free(cells, s, k, skip=j) != 0
+            scored.append((not frees, -bin(own).count("1"), j))
+        return [j for _, _, j in sorted(scored)]
+
+
+class SimpleFilter(GraspFilter):
+    """The six simple filters as a grasp filter: grasp ``p`` (bit ``p``) of a hole is blocked by
+    any tube in a hole of pattern ``p`` (:data:`.state.PATTERNS`, in that order); one ring holds
+    all six, so a move needs an open pattern at the pick and one at the place, as the spec says.
+    Holes outside a rack are never occupied, so they count as empty.
+
+    Args:
+        layout: the task state's layout (every rack is filtered).
+    """
+
+    description = "the simple filters"
+
+    def __init__(self, layout: RackLayout) -> None:
+        super().__init__(layout)
+        index = {h: i for i, h in enumerate(layout.holes) if h is not None}
+        every = (1 << len(PATTERNS)) - 1
+        tab = {k: (every, (every,)) for k in _TYPE_BYTES}
+        for i, h in enumerate(layout.holes):
+            if h is None:
+                continue
+            blocks: dict[int, int] = {}
+            for p, offsets in enumerate(PATTERNS.values()):
+                for dr, dc in offsets:
+                    j = index.get(type(h)(h.rack, h.row + dr, h.col + dc))
+                    if j is not None:
+                        blocks[j] = blocks.get(j, 0) | 1 << p
+            per = tuple((j, dict.fromkeys(_TYPE_BYTES, m)) for j, m in sorted(blocks.items()))
+            self._near[i] = tuple(j for j, _ in per)
+            self._nbk[i] = dict.fromkeys(_TYPE_BYTES, per)
+            self._tab[i] = tab
+
+
+def frozen_tubes(filt: GraspFilter, cells: bytes) -> list[int]:
+    """Tubes that can never be picked: each has every grasp blocked by the others of the set.
+
+    Starting from every tube, a tube that has a free grasp when only the remaining tubes stand
+    is taken out (optimistically: it may leave); what is left when none can be taken out is
+    frozen -- whatever the other tubes do, no tube of the set is ever picked first. Holes
+    the filter does not cover are not examined.
+
+    Args:
+        filt: the grasp filter of the layout.
+        cells: the state's padded cells.
+
+    Returns:
+        Padded indices of the frozen tubes (empty if none).
+    """
+    work = bytearray(cells)
+    live = [i for i, b in enumerate(cells) if b != _EMPTY and filt.free(cells, i, b) == 0]
+    if not live:
+        return []
+    for i, b in enumerate(cells):
+        if b != _EMPTY and i not in live:
+            work[i] = _EMPTY
+    # the tubes that start free were taken out above; iterate for the rest
+    changed = True
+    while changed and live:
+        changed = False
+        frozen = bytes(work)
+        keep = []
+        for i in live:
+            if filt.free(frozen, i, work[i]) != 0:
+                work[i] = _EMPTY
+                changed = True
+            else:
+                keep.append(i)
+        live = keep
+    return live
