@@ -36,12 +36,14 @@ import random
 import time
 from typing import Any, Mapping
 
-from tube_common.errors import ProblemFormatError
+from tube_common.errors import ProblemFormatError, TubeError
 from tube_common.problem import Problem
 from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.dig import dig_out
 from tube_planner_daemon.task.fill import end_fill_problem, fill_shortfall
+from tube_planner_daemon.task.focused import plan_focused
 from tube_planner_daemon.task.frozen import frozen_mask, frozen_problem
+from tube_planner_daemon.task.grasp_filter import SimpleFilter
 from tube_planner_daemon.task.result import TaskPlanResult, TaskStatus, capacity_problem
 from tube_planner_daemon.task.state import (RackLayout, TaskMove, TaskState, _bits, accessible_mask,
                                            occupancy_and_right, pattern_masks)
@@ -558,17 +560,32 @@ def _search_fast(
     bound = lb if any(m1 < lb for _, _, _, m1, _ in kids) else lb + 1
     # right tubes that every plan must move (bounds.py): a stronger admissible bound
     bound = max(bound, plan_lower_bound(start))
+    # stage 0: the focused search (focused.py) with the simple filters, within a share of the budget
+    focused = _focused_plan(start, exp, wm, timeout_s=_FOCUSED_SHARE * timeout_s,  # 0: stage 0 off
+                            max_expanded=None if budget < 0 else max(1, int(_FOCUSED_SHARE * budget)))
+    counts["expanded"] += focused[1]
+    have = focused[0]
+    if have is not None and len(have) <= bound:
+        return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, have), len(have), lb, True,
+                              counts["expanded"], time.monotonic() - t0)
+    # the stages below run as with the budget that is left
+    t1 = time.monotonic()
+    left_s = max(0.0, timeout_s - (t1 - t0))
     best: list[tuple[int, int]] | None = None
     # where hill-climbing got stuck with the fewest misplaced tubes: (m, prefix of moves, cells)
     stuck: list[tuple[int, list[tuple[int, int]], bytes]] = []
     try:
-        best = _hill_climb(start, exp, tick, counts, stuck=stuck, deep=False)
+        first = counts["expanded"]
+        best = _hill_climb(start, exp, tick, counts, stuck=stuck, deep=False,
+                           max_moves=None if have is None else len(have) - 1)
+        if have is not None and (best is None or len(have) < len(best)):
+            best = have
         # randomised restarts: keep the shortest plan; stop early once the bound is met
         attempt = 0
         # restarts may spend _RESTART_FACTOR times the expansions of the first climb (so that
         # results do not depend on the machine's load), and at most _RESTART_SHARE of the time
-        restart_until = t0 + _RESTART_SHARE * timeout_s
-        restart_budget = counts["expanded"] * (1.0 + _RESTART_FACTOR)
+        restart_until = t1 + _RESTART_SHARE * left_s
+        restart_budget = counts["expanded"] + (counts["expanded"] - first) * _RESTART_FACTOR
         while (
             (best is None or len(best) > bound)
             and attempt < _RESTARTS
@@ -584,6 +601,8 @@ def _search_fast(
             if plan is not None and (best is None or len(plan) < len(best)):
                 best = plan
     except _Budget:
+        if have is not None and (best is None or len(have) < len(best)):
+            best = have
         if best is None and not stuck:
             return budget_result()
     if best is None and stuck:
@@ -598,7 +617,7 @@ def _search_fast(
     if best is None and stuck:
         # still stuck: from the stuck state nearest to the goal, escape
         # with bounded searches and climb on, within a share of the time budget
-        escape_until = t0 + _ESCAPE_SHARE * timeout_s
+        escape_until = t1 + _ESCAPE_SHARE * left_s
 
         def escape_tick() -> None:
             tick()
@@ -647,11 +666,33 @@ def _search_fast(
     if len(pairs) > bound:
         pairs = _shorten(start, exp, pairs)
     if len(pairs) > bound:
-        pairs = _refine(start, exp, pairs, bound, counts, deadline=deadline, budget=budget, t0=t0, timeout_s=timeout_s)
+        pairs = _refine(start, exp, pairs, bound, counts, deadline=deadline, budget=budget, t0=t1, timeout_s=left_s)
     moves = _plan_moves(start, pairs)
     proved = len(moves) <= bound
     elapsed = time.monotonic() - t0
     return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, proved, counts["expanded"], elapsed)
+
+
+_FOCUSED_SHARE = 0.3  #: stage 0, the focused search, stops after this share of the time (and expansion) budget
+
+
+def _focused_plan(start: TaskState, exp: _Expander, wm: WeightMap, *, timeout_s: float,
+                  max_expanded: int | None) -> tuple[list[tuple[int, int]] | None, int]:
+    """Stage 0 of :func:`_search_fast`: :func:`.focused.plan_focused` with the simple filters
+    (:class:`.grasp_filter.SimpleFilter`) and the weight map's records; (the plan as (src, dst)
+    pairs or None, states expanded). Its plan is replayed against the filters and the records."""
+    if not timeout_s > 0:
+        return None, 0
+    res = plan_focused(start, SimpleFilter(start.layout), weight_map=wm if len(wm) else None,
+                       timeout_s=timeout_s, max_expanded=max_expanded, name="focused task search")
+    if res.status is not TaskStatus.SOLVED:
+        return None, res.expanded
+    index = {h: i for i, h in enumerate(start.layout.holes) if h is not None}
+    pairs = [(index[m.src], index[m.dst]) for m in res.moves]
+    if not _valid_plan(start, exp, pairs):
+        raise TubeError(f"the focused task search returned a plan the simple filters or the weight map reject: "
+                           f"{[str(m) for m in res.moves]}")
+    return pairs, res.expanded
 
 
 _ESCAPE_BUDGETS = (1500, 6000)  #: expansions of each escape search, digging first, then plain
@@ -898,7 +939,7 @@ def _hill_climb(  # type: ignore[no-untyped-def]
         _, m, cells, seq, _ = chosen
         committed.add(cells)
         plan.extend(seq)
-        if max_moves is not None and len(plan) >= max_moves:
+        if max_moves is not None and (len(plan) > max_moves or (len(plan) == max_moves and m > 0)):
             return None
         if m < counts["best"]:
             counts["best"] = m
