@@ -46,7 +46,7 @@ from tube_planner_daemon.task.result import TaskPlanResult, TaskStatus, capacity
 from tube_planner_daemon.task.state import TaskMove, TaskState, _bits
 from tube_planner_daemon.task.weights import WeightMap
 
-__all__ = ["plan_focused", "frozen_misplaced", "VARIANTS"]
+__all__ = ["FocusedSearch", "plan_focused", "frozen_misplaced", "VARIANTS"]
 
 #: (weight W of the guide in the priority g + W * guide, harm of one more blocker next to a blocked
 #: tube, guide cost of a placed tube that must make way): tried in turn, each with a share of the
@@ -102,6 +102,8 @@ class _Planner:
         self._near_cache: dict[int, frozenset[int]] = {}
         self._free_memo: dict[bytes, dict] = {}
         self.evals: dict[bytes, tuple] = {}
+        # the search so far (open list, parents, best g, closed set, tie counter): search() resumes it
+        self._run: tuple | None = None
 
     # ------------------------------------------------------------------ moves
     def pickable(self, cells: bytes, s: int) -> bool:
@@ -111,10 +113,27 @@ class _Planner:
         return not (r is not None and r.pick_mask >> s & 1 and r.pick_blocked(cells, s))
 
     def movable(self, cells: bytes, s: int, d: int) -> bool:
-        if not self.filt.move_ok(cells, s, d):
-            return False
-        r = self.rec
-        return not (r is not None and r.place_mask >> d & 1 and r.place_blocked(cells, s, d))
+        return bool(self.targets(cells, s) >> d & 1)
+
+    def targets(self, cells: bytes, s: int) -> int:
+        """Bitboard of the empty holes the tube at ``s`` may move to (the filter's move test and
+        the recorded place failures; not the pick records: see :meth:`pickable`), memoised per state."""
+        memo = self._free_memo.get(cells)
+        if memo is None:
+            if len(self._free_memo) > _MEMO_STATES:
+                self._free_memo.clear()
+            memo = self._free_memo[cells] = {}
+        key = ("t", s)
+        out = memo.get(key)
+        if out is None:
+            out = self.filt.place_mask(cells, s)
+            r = self.rec
+            if r is not None and out & r.place_mask:
+                for d in _bits(out & r.place_mask):
+                    if r.place_blocked(cells, s, d):
+                        out &= ~(1 << d)
+            memo[key] = out
+        return out
 
     # ------------------------------------------------------------------ guide
     def evaluate(self, cells: bytes) -> tuple:
@@ -300,15 +319,11 @@ class _Planner:
         own = self.goal[k]
         placed = bool(self.admit[k] >> j & 1)
         goal_holes, buffer_holes = [], []
-        for d in self.real:
-            if cells[d] != _EMPTY or d == j:
-                continue
+        free_after = self.filt.free_after
+        for d in _bits(self.targets(cells, j)):
             in_goal = bool(own >> d & 1)
-            if not self.movable(cells, j, d):
-                continue
             if any(d in self._near_set(t) for t in protect):
-                after = self._apply(cells, j, d)
-                if any(self.filt.free(after, t, after[t]) != self.free(cells, t, cells[t]) for t in protect
+                if any(free_after(cells, t, j, d) != self.free(cells, t, cells[t]) for t in protect
                        if d in self._near_set(t)):
                     continue
             (goal_holes if in_goal else buffer_holes).append(d)
@@ -450,18 +465,22 @@ class _Planner:
                name: str = "focused task search") -> TaskPlanResult:
         lay = self.layout
         lb = start.misplaced()
-        cells0 = start.cells
-        h0 = self.evaluate(cells0)[0]
-        tie = 0
         W = self.weight
-        open_: list = [(W * h0, h0, 0.0, tie, cells0, 0, True)]
-        parent: dict[bytes, tuple[bytes, tuple[tuple[int, int, int], ...]] | None] = {cells0: None}
-        best_g: dict[bytes, int] = {cells0: 0}
-        closed: set[bytes] = set()
+        if self._run is None:
+            cells0 = start.cells
+            h0 = self.evaluate(cells0)[0]
+            self._run = ([(W * h0, h0, 0.0, 0, cells0, 0, True)], {cells0: None}, {cells0: 0}, set(), [0])
+        open_: list
+        parent: dict[bytes, tuple[bytes, tuple[tuple[int, int, int], ...]] | None]
+        best_g: dict[bytes, int]
+        closed: set[bytes]
+        open_, parent, best_g, closed, ties = self._run
+        tie = ties[0]
         expanded = 0
         admit = self.admit
         while open_:
-            f, h, _, _, cells, g, evaluated = heapq.heappop(open_)
+            entry = heapq.heappop(open_)
+            f, h, _, _, cells, g, evaluated = entry
             if cells in closed or best_g.get(cells, 1 << 30) < g:
                 continue
             if not evaluated:
@@ -484,15 +503,15 @@ class _Planner:
                 moves = tuple(TaskMove(chr(k), lay.holes[s], lay.holes[d]) for s, d, k in steps)  # type: ignore[arg-type]
                 return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, len(moves) == lb, expanded,
                                       time.monotonic() - t0)
+            over_time = expanded and expanded % _CHECK_EVERY == 0 and time.monotonic() - t0 > timeout_s
+            if over_time or (max_expanded is not None and expanded >= max_expanded):
+                heapq.heappush(open_, entry)  # not expanded: a later call resumes with it
+                ties[0] = tie
+                what = f"exceeded {timeout_s:g} s" if over_time else f"expanded {expanded} states"
+                return TaskPlanResult(TaskStatus.TIMEOUT, f"{name} {what} ({expanded} states expanded)", (), 0, lb,
+                                      False, expanded, time.monotonic() - t0)
             closed.add(cells)
             expanded += 1
-            if expanded % _CHECK_EVERY == 0 and time.monotonic() - t0 > timeout_s:
-                return TaskPlanResult(TaskStatus.TIMEOUT, f"{name} exceeded {timeout_s:g} s "
-                                      f"({expanded} states expanded)", (), 0, lb, False, expanded,
-                                      time.monotonic() - t0)
-            if max_expanded is not None and expanded >= max_expanded:
-                return TaskPlanResult(TaskStatus.TIMEOUT, f"{name} expanded {expanded} states",
-                                      (), 0, lb, False, expanded, time.monotonic() - t0)
             hp = ev[0]
             edges: list[tuple[list[tuple[int, int]], float]] = [([(s, d)], tb) for s, d, tb in self.children(cells, ev)]
             edges += self.macros(cells, ev)
@@ -521,6 +540,72 @@ class _Planner:
                               time.monotonic() - t0)
 
 
+class FocusedSearch:
+    """The focused search of one state, resumable: every :meth:`run` continues each variant
+    (:data:`VARIANTS`) where the previous run stopped it, so budgets given in pieces add up.
+
+    Args:
+        state: the present state (with goals); its layout must be ``filt``'s.
+        filt: the grasp filter of the state's layout.
+        weight_map: recorded failures to avoid.
+        name: what the messages call this search.
+    """
+
+    def __init__(self, state: TaskState, filt: GraspFilter, *, weight_map: WeightMap | None = None,
+                 name: str = "focused task search") -> None:
+        self.state = state
+        self.name = name
+        self.expanded = 0
+        lb = state.misplaced()
+        self._final: TaskPlanResult | None = None
+        why = capacity_problem(state)
+        if why:
+            self._final = TaskPlanResult(TaskStatus.INVALID, why, (), 0, lb, False, 0, 0.0)
+            return
+        stuck = frozen_misplaced(filt, state)
+        if stuck:
+            names = ", ".join(str(state.layout.holes[i]) for i in stuck)
+            self._final = TaskPlanResult(
+                TaskStatus.INFEASIBLE, f"the tubes at {names} can never be picked: every grasp of each is blocked by "
+                "tubes of the same cluster, which cannot be picked either", (), 0, lb, False, 0, 0.0)
+            return
+        memo: dict[tuple, int] = {}
+        self._planners = [_Planner(state, filt, weight_map, w, harm, dig, memo) for w, harm, dig in VARIANTS]
+        self._done: list[TaskPlanResult | None] = [None] * len(VARIANTS)
+
+    def run(self, timeout_s: float, max_expanded: int | None = None) -> TaskPlanResult:
+        """Search on for at most ``timeout_s`` [s] and ``max_expanded`` states, each variant in turn
+        with its share (:data:`_SHARES`) of what is left; the result as :func:`plan_focused`'s
+        (``expanded`` and ``time_s`` of this run)."""
+        t0 = time.monotonic()
+        lb = self.state.misplaced()
+        if self._final is not None:
+            return replace(self._final, time_s=time.monotonic() - t0)
+        if not (timeout_s > 0):
+            return TaskPlanResult(TaskStatus.INVALID, f"timeout {timeout_s!r} s must be positive", (), 0, lb, False, 0,
+                                  time.monotonic() - t0)
+        expanded = 0
+        for v, (planner, share) in enumerate(zip(self._planners, _SHARES)):
+            if self._done[v] is not None:
+                continue  # this variant exhausted its focused moves in an earlier run
+            left = timeout_s - (time.monotonic() - t0)
+            if left <= 0:
+                break
+            budget = None if max_expanded is None else max(1, int((max_expanded - expanded) * share))
+            res = planner.search(self.state, time.monotonic(), left * share, budget, self.name)
+            expanded += res.expanded
+            if res.status is TaskStatus.SOLVED:
+                self._final = res
+                return replace(res, expanded=expanded, time_s=time.monotonic() - t0)
+            if res.status is TaskStatus.INFEASIBLE:
+                self._done[v] = res
+        self.expanded += expanded
+        if all(d is not None for d in self._done):
+            return replace(self._done[-1], expanded=expanded, time_s=time.monotonic() - t0)  # type: ignore[arg-type]
+        return TaskPlanResult(TaskStatus.TIMEOUT, f"{self.name} exceeded {timeout_s:g} s ({expanded} states expanded, "
+                              f"{len(VARIANTS)} variants)", (), 0, lb, False, expanded, time.monotonic() - t0)
+
+
 def plan_focused(
     state: TaskState,
     filt: GraspFilter,
@@ -530,7 +615,8 @@ def plan_focused(
     max_expanded: int | None = None,
     name: str = "focused task search",
 ) -> TaskPlanResult:
-    """Plan the moves that arrange ``state`` under the grasp filter ``filt`` (see the module text).
+    """Plan the moves that arrange ``state`` under the grasp filter ``filt`` (see the module text):
+    one :meth:`FocusedSearch.run`.
 
     Args:
         state: the present state (with goals); its layout must be ``filt``'s.
@@ -542,42 +628,13 @@ def plan_focused(
 
     Returns:
         The result, as :func:`task.plan_task`'s: ``solved`` with moves, ``invalid`` for an
-        over-capacity problem, ``timeout``; ``infeasible`` means no plan exists over the focused
-        moves (not a proof that none exists at all).
+        over-capacity problem, ``timeout``; ``infeasible`` with "can never be picked" is a proof
+        (a frozen cluster holds a misplaced tube), otherwise it means no plan exists over the
+        focused moves (not a proof that none exists at all).
     """
     t0 = time.monotonic()
-    lb = state.misplaced()
-    why = capacity_problem(state)
-    if why:
-        return TaskPlanResult(TaskStatus.INVALID, why, (), 0, lb, False, 0, time.monotonic() - t0)
-    if not (timeout_s > 0):
-        return TaskPlanResult(TaskStatus.INVALID, f"timeout {timeout_s!r} s must be positive", (), 0, lb, False, 0,
-                              time.monotonic() - t0)
-    stuck = frozen_misplaced(filt, state)
-    if stuck:
-        names = ", ".join(str(state.layout.holes[i]) for i in stuck)
-        return TaskPlanResult(TaskStatus.INFEASIBLE, f"the tubes at {names} can never be picked: every grasp of each "
-                              "is blocked by tubes of the same cluster, which cannot be picked either", (), 0, lb,
-                              False, 0, time.monotonic() - t0)
-    memo: dict[tuple, int] = {}
-    expanded = 0
-    res = None
-    for (w, stuck, dig), share in zip(VARIANTS, _SHARES):
-        left = timeout_s - (time.monotonic() - t0)
-        if left <= 0:
-            break
-        budget = None if max_expanded is None else max(1, (max_expanded - expanded) * share)
-        planner = _Planner(state, filt, weight_map, w, stuck, dig, memo)
-        res = planner.search(state, time.monotonic(), left * share, budget, name)
-        expanded += res.expanded
-        if res.status is not TaskStatus.TIMEOUT:
-            break
-    assert res is not None
-    reason = res.reason
-    if res.status is TaskStatus.TIMEOUT:
-        reason = (f"{name} exceeded {timeout_s:g} s ({expanded} states expanded, "
-                  f"{len(VARIANTS)} variants)")
-    return replace(res, reason=reason, expanded=expanded, time_s=time.monotonic() - t0)
+    res = FocusedSearch(state, filt, weight_map=weight_map, name=name).run(timeout_s, max_expanded)
+    return replace(res, time_s=time.monotonic() - t0)
 
 
 def frozen_misplaced(filt: GraspFilter, state: TaskState) -> list[int]:

@@ -18,11 +18,14 @@ from __future__ import annotations
 
 from typing import Mapping
 
-from tube_planner_daemon.task.state import PATTERNS, RackLayout, _TYPE_BYTES
+from tube_planner_daemon.task.frozen import frozen_mask
+from tube_planner_daemon.task.state import (PATTERNS, RackLayout, _TYPE_BYTES, _bits, accessible_mask,
+                                           occupancy_and_right, pattern_masks)
 
 __all__ = ["GraspFilter", "SimpleFilter", "frozen_tubes"]
 
 _EMPTY = ord(".")
+_OCC_MEMO = 8192  #: states whose occupancy bitboard SimpleFilter keeps (cleared when full)
 
 
 class GraspFilter:
@@ -123,6 +126,20 @@ class GraspFilter:
             return True
         return bool(rs & self.rings(d, k, fd))
 
+    def free_after(self, cells: bytes, i: int, s: int, d: int) -> int:
+        """:meth:`free` of the tube at ``i`` (not ``s``) once the tube at ``s`` has moved to ``d``."""
+        c = bytearray(cells)
+        c[s], c[d] = _EMPTY, c[s]
+        return self.free(bytes(c), i, cells[i])
+
+    def place_mask(self, cells: bytes, s: int) -> int:
+        """Bitboard of the empty holes ``d`` with :meth:`move_ok` ``(cells, s, d)``."""
+        out = 0
+        for d, b in enumerate(cells):
+            if b == _EMPTY and d != s and self.layout.holes[d] is not None and self.move_ok(cells, s, d):
+                out |= 1 << d
+        return out
+
     def blocking(self, i: int, k: int) -> tuple[tuple[int, Mapping[int, int]], ...]:
         """The neighbours that can block grasps of a type-byte ``k`` tube at ``i``: (padded index,
         {neighbour type byte: grasps it blocks})."""
@@ -167,6 +184,7 @@ class SimpleFilter(GraspFilter):
 
     def __init__(self, layout: RackLayout) -> None:
         super().__init__(layout)
+        self._pmasks: dict[int, tuple[int, ...]] = {}
         index = {h: i for i, h in enumerate(layout.holes) if h is not None}
         every = (1 << len(PATTERNS)) - 1
         tab = {k: (every, (every,)) for k in _TYPE_BYTES}
@@ -183,6 +201,58 @@ class SimpleFilter(GraspFilter):
             self._near[i] = tuple(j for j, _ in per)
             self._nbk[i] = dict.fromkeys(_TYPE_BYTES, per)
             self._tab[i] = tab
+            self._pmasks[i] = pattern_masks(layout, i)
+        self._occ_memo: dict[bytes, int] = {}
+
+    # the queries the search makes most, on occupancy bitboards (the same answers as the tables)
+    def _occ(self, cells: bytes) -> int:
+        occ = self._occ_memo.get(cells)
+        if occ is None:
+            if len(self._occ_memo) > _OCC_MEMO:
+                self._occ_memo.clear()
+            occ = self._occ_memo[cells] = occupancy_and_right(self.layout, cells)[0]
+        return occ
+
+    def free(self, cells: bytes, i: int, k: int, skip: int = -1) -> int:
+        pm = self._pmasks.get(i)
+        if pm is None or k not in _TYPE_BYTES:
+            return -1
+        occ = self._occ(cells)
+        if skip >= 0:
+            occ &= ~(1 << skip)
+        out = 0
+        for p, m in enumerate(pm):
+            if not occ & m:
+                out |= 1 << p
+        return out
+
+    def _place_free(self, cells: bytes, d: int, k: int, s: int) -> int:
+        return self.free(cells, d, k, skip=s)
+
+    def move_ok(self, cells: bytes, s: int, d: int) -> bool:
+        # one ring: a free pattern at the pick and one at the place
+        k = cells[s]
+        return self.free(cells, s, k) != 0 and self.free(cells, d, k, skip=s) != 0
+
+    def free_after(self, cells: bytes, i: int, s: int, d: int) -> int:
+        pm = self._pmasks.get(i)
+        if pm is None or cells[i] not in _TYPE_BYTES:
+            return -1
+        occ = (self._occ(cells) & ~(1 << s)) | 1 << d
+        out = 0
+        for p, m in enumerate(pm):
+            if not occ & m:
+                out |= 1 << p
+        return out
+
+    def place_mask(self, cells: bytes, s: int) -> int:
+        if self.free(cells, s, cells[s]) == 0:
+            return 0
+        occ = self._occ(cells) & ~(1 << s)
+        return accessible_mask(self.layout, occ) & ~occ & ~(1 << s)
+
+    def frozen(self, cells: bytes) -> list[int]:
+        return list(_bits(frozen_mask(self.layout, self._occ(cells))))
 
 
 def frozen_tubes(filt: GraspFilter, cells: bytes) -> list[int]:
@@ -200,6 +270,9 @@ def frozen_tubes(filt: GraspFilter, cells: bytes) -> list[int]:
     Returns:
         Padded indices of the frozen tubes (empty if none).
     """
+    fast = getattr(filt, "frozen", None)
+    if fast is not None:
+        return fast(cells)
     work = bytearray(cells)
     live = [i for i, b in enumerate(cells) if b != _EMPTY and filt.free(cells, i, b) == 0]
     if not live:

@@ -41,7 +41,7 @@ from tube_common.problem import Problem
 from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.dig import dig_out
 from tube_planner_daemon.task.fill import end_fill_problem, fill_shortfall
-from tube_planner_daemon.task.focused import plan_focused
+from tube_planner_daemon.task.focused import FocusedSearch
 from tube_planner_daemon.task.frozen import frozen_mask, frozen_problem
 from tube_planner_daemon.task.grasp_filter import SimpleFilter
 from tube_planner_daemon.task.result import TaskPlanResult, TaskStatus, capacity_problem
@@ -561,10 +561,10 @@ def _search_fast(
     # right tubes that every plan must move (bounds.py): a stronger admissible bound
     bound = max(bound, plan_lower_bound(start))
     # stage 0: the focused search (focused.py) with the simple filters, within a share of the budget
-    focused = _focused_plan(start, exp, wm, timeout_s=_FOCUSED_SHARE * timeout_s,  # 0: stage 0 off
+    focused = FocusedSearch(start, SimpleFilter(start.layout), weight_map=wm if len(wm) else None)
+    have, n = _focused_plan(focused, start, exp, timeout_s=_FOCUSED_SHARE * timeout_s,  # 0: stage 0 off
                             max_expanded=None if budget < 0 else max(1, int(_FOCUSED_SHARE * budget)))
-    counts["expanded"] += focused[1]
-    have = focused[0]
+    counts["expanded"] += n
     if have is not None and len(have) <= bound:
         return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, have), len(have), lb, True,
                               counts["expanded"], time.monotonic() - t0)
@@ -632,6 +632,13 @@ def _search_fast(
             best = None
         except _Budget:
             return budget_result()
+    if best is None:
+        # stage 2b: the focused search resumes where stage 0 stopped
+        left = deadline - time.monotonic()
+        more = None if budget < 0 else budget - counts["expanded"]
+        best, n = _focused_plan(focused, start, exp, timeout_s=_FOCUSED_LATE_SHARE * left,
+                                max_expanded=None if more is None else int(_FOCUSED_LATE_SHARE * more))
+        counts["expanded"] += n
     pairs = best
     try:
         if pairs is None:
@@ -673,18 +680,19 @@ def _search_fast(
     return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, proved, counts["expanded"], elapsed)
 
 
-_FOCUSED_SHARE = 0.3  #: stage 0, the focused search, stops after this share of the time (and expansion) budget
+_FOCUSED_SHARE = 0.1  #: stage 0, the focused search, stops after this share of the time (and expansion) budget
+_FOCUSED_LATE_SHARE = 0.75  #: stage 2b: when the escapes fail, it resumes for this share of the time left
 
 
-def _focused_plan(start: TaskState, exp: _Expander, wm: WeightMap, *, timeout_s: float,
+def _focused_plan(focused: FocusedSearch, start: TaskState, exp: _Expander, *, timeout_s: float,
                   max_expanded: int | None) -> tuple[list[tuple[int, int]] | None, int]:
-    """Stage 0 of :func:`_search_fast`: :func:`.focused.plan_focused` with the simple filters
-    (:class:`.grasp_filter.SimpleFilter`) and the weight map's records; (the plan as (src, dst)
-    pairs or None, states expanded). Its plan is replayed against the filters and the records."""
-    if not timeout_s > 0:
+    """Stages 0 and 2b of :func:`_search_fast`: the focused search (:mod:`.focused`) with the
+    simple filters and the weight map's records, resumed for ``timeout_s`` more; (the plan as
+    (src, dst) pairs or None, states expanded). Its plan is replayed against the filters and the
+    records."""
+    if not timeout_s > 0 or (max_expanded is not None and max_expanded <= 0):
         return None, 0
-    res = plan_focused(start, SimpleFilter(start.layout), weight_map=wm if len(wm) else None,
-                       timeout_s=timeout_s, max_expanded=max_expanded, name="focused task search")
+    res = focused.run(timeout_s, max_expanded)
     if res.status is not TaskStatus.SOLVED:
         return None, res.expanded
     index = {h: i for i, h in enumerate(start.layout.holes) if h is not None}
@@ -699,7 +707,7 @@ _ESCAPE_BUDGETS = (1500, 6000)  #: expansions of each escape search, digging fir
 _DIG_DEPTH = 3  #: dig-out escapes: macros in a row before giving up on a plateau
 _DIG_TARGETS = 4  #: dig-out escapes: target tubes tried per plateau state
 _DIG_FIRST = True  #: escapes try the dig-out macro-moves before the bounded best-first searches
-_ESCAPE_SHARE = 0.7  #: escapes stop at this share of the time budget (the complete fallback follows)
+_ESCAPE_SHARE = 0.5  #: escapes stop at this share of the time budget left after stage 0 (stage 2b follows)
 
 
 def _climb_escaping(  # type: ignore[no-untyped-def]
