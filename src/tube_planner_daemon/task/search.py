@@ -12,14 +12,18 @@ Two modes:
   plus one when no misplaced tube can reach a hole admitting it in one legal move (the
   next move is then necessarily an extra one): admissible and consistent, so the first
   plan found is the shortest; a spent budget is reported as ``timeout``.
-- default (fast): enforced hill-climbing on ``h`` -- from the present state a beam-limited
+- default (fast): first (stage 0, :data:`_FOCUSED_SHARE` of the budget) the focused search of
+  :mod:`.focused` with the simple filters as grasps (:class:`.grasp_filter.SimpleFilter`):
+  greedy best-first over focused moves and dig-out sequences, which plans most racks in tens
+  of milliseconds; its plan is the one to beat. Then enforced hill-climbing on ``h`` -- from the present state a beam-limited
   breadth-first search for the nearest states with fewer misplaced tubes, which finds the
   temporary placements that blockers need; among them the one with the best *guide*
   (``h`` plus the blocking of misplaced tubes and of their goal holes, see
   :class:`_Expander`) is committed. A few seeded randomised restarts keep the shortest
   plan; detours are then removed by replay (:func:`_shorten`). If hill-climbing gets
   stuck, plateaus are escaped by dig-out macro-moves (:mod:`.dig`) and bounded best-first
-  searches, and finally a complete weighted best-first search (``g + w * guide``) runs.
+  searches; if those fail too, the focused search resumes where stage 0 stopped (stage 2b),
+  and finally a complete weighted best-first search (``g + w * guide``) runs.
   A plan longer than the admissible bound is then refined within a budget
   (:func:`_refine`: re-climbs from mid-plan states, shorter suffixes spliced in).
   ``optimal`` is reported only where proved: the plan is as short as the larger of ``h'``
@@ -511,8 +515,13 @@ def _search_fast(
     timeout_s: float,
     max_expanded: int | None,
 ) -> TaskPlanResult:
-    """The default mode: enforced hill-climbing with restarts, then a complete best-first search.
+    """The default mode: the focused search, enforced hill-climbing with restarts, then a
+    complete best-first search.
 
+    Stage 0: the focused search (:class:`.focused.FocusedSearch` with the simple filters and the
+    weight map's records) for :data:`_FOCUSED_SHARE` of the budget; a plan at the admissible
+    bound is returned at once, any other plan is the one the stages below must beat (the first
+    climb is abandoned once it is as long). The stages below run as with the budget left.
     Stage 1 (:func:`_hill_climb`, then up to :data:`_RESTARTS` seeded, randomised restarts
     within a budget): the shortest plan found, detours removed by :func:`_shorten`.
     Stage 2, only if every climb got stuck: one more deterministic climb whose guide counts
@@ -521,6 +530,8 @@ def _search_fast(
     :func:`_climb_escaping` from the stuck state with the fewest misplaced tubes (then the
     smallest shortfall), within :data:`_ESCAPE_SHARE` of the time budget.
     The escapes try dig-out macro-moves first (:func:`_escape_by_digging`).
+    Stage 2b, only if no plan yet: the focused search resumes (:data:`_FOCUSED_LATE_SHARE` of
+    the time left).
     Stage 3, only if that fails too: a weighted best-first search (priority
     ``g + w * guide``) from the stuck state with the fewest misplaced tubes (digging first
     when at most :data:`_DIG_MAX` remain); it is complete, so exhausting it proves
