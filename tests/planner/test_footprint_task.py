@@ -149,3 +149,26 @@ def test_the_combined_planner_reports_a_frozen_cluster_at_once(cell, cfg, tube_t
     assert result.status == "infeasible" and not result.moves
     assert "can never pick the tubes at" in result.reason and "main[3,4]" in result.reason
     assert result.exploration["task_plans"] == 0
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(min_value=0, max_value=2**32 - 1), st.integers(min_value=3, max_value=20))
+def test_task_planner_with_a_footprint_weight_map_and_no_records_honours_the_footprint(footprint, seed, n):
+    # the combined planner's fallback: plan_task with the footprint as a weight map. Its first
+    # stage (the focused search with the simple filters) must consult that map even with no
+    # records in it, or it plans moves the gripper cannot make.
+    from tube_planner_daemon.footprint import FootprintWeightMap
+    from tube_planner_daemon.task import is_legal, plan_task
+
+    rng = np.random.default_rng(seed)
+    state = state_of({"main": (_random_rows(rng, n), GOAL)})
+    filt = _filt(state, footprint)
+    wm = FootprintWeightMap({"main": footprint})
+    assert len(wm) == 0
+    result = plan_task(state, weight_map=wm, timeout_s=10.0)
+    s = state
+    for move in result.moves:
+        assert is_legal(s, move) and filt.move_ok(s.cells, s.layout.index(move.src), s.layout.index(move.dst)), move
+        s = s.apply(move)
+    if result.solved:
+        assert s.is_solved()

@@ -80,7 +80,7 @@ class _Planner:
         self.layout = lay
         self.real = [i for i, h in enumerate(lay.holes) if h is not None]
         self.admit = lay.admit
-        comp = records.compiled(start) if records else None
+        comp = records.compiled(start) if records is not None else None  # not `if records`: an empty map may still forbid moves
         self.rec = comp if comp is not None and not comp.empty else None
         types = sorted({b for b in start.cells if b != _EMPTY})
         self.types = types

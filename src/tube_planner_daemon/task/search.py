@@ -572,7 +572,8 @@ def _search_fast(
     # right tubes that every plan must move (bounds.py): a stronger admissible bound
     bound = max(bound, plan_lower_bound(start))
     # stage 0: the focused search (focused.py) with the simple filters, within a share of the budget
-    focused = FocusedSearch(start, SimpleFilter(start.layout), weight_map=wm if len(wm) else None)
+    # the weight map as the search consults it (records, and e.g. a gripper footprint: no records needed)
+    focused = FocusedSearch(start, SimpleFilter(start.layout), weight_map=wm if exp.use_wm else None)
     have, n = _focused_plan(focused, start, exp, timeout_s=_FOCUSED_SHARE * timeout_s,  # 0: stage 0 off
                             max_expanded=None if budget < 0 else max(1, int(_FOCUSED_SHARE * budget)))
     counts["expanded"] += n
