@@ -220,11 +220,7 @@ class SimpleFilter(GraspFilter):
         occ = self._occ(cells)
         if skip >= 0:
             occ &= ~(1 << skip)
-        out = 0
-        for p, m in enumerate(pm):
-            if not occ & m:
-                out |= 1 << p
-        return out
+        return _open_patterns(pm, occ)
 
     def _place_free(self, cells: bytes, d: int, k: int, s: int) -> int:
         return self.free(cells, d, k, skip=s)
@@ -238,12 +234,7 @@ class SimpleFilter(GraspFilter):
         pm = self._pmasks.get(i)
         if pm is None or cells[i] not in _TYPE_BYTES:
             return -1
-        occ = (self._occ(cells) & ~(1 << s)) | 1 << d
-        out = 0
-        for p, m in enumerate(pm):
-            if not occ & m:
-                out |= 1 << p
-        return out
+        return _open_patterns(pm, (self._occ(cells) & ~(1 << s)) | 1 << d)
 
     def place_mask(self, cells: bytes, s: int) -> int:
         if self.free(cells, s, cells[s]) == 0:
@@ -253,6 +244,15 @@ class SimpleFilter(GraspFilter):
 
     def frozen(self, cells: bytes) -> list[int]:
         return list(_bits(frozen_mask(self.layout, self._occ(cells))))
+
+
+def _open_patterns(pmasks: tuple[int, ...], occ: int) -> int:
+    """Bit ``p`` set for each pattern ``p`` (bitboard ``pmasks[p]``) that no tube of ``occ`` is in."""
+    out = 0
+    for p, m in enumerate(pmasks):
+        if not occ & m:
+            out |= 1 << p
+    return out
 
 
 def frozen_tubes(filt: GraspFilter, cells: bytes) -> list[int]:
