@@ -7,7 +7,9 @@ is printed), 2 bad usage or no executive reachable.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import time
 
 __all__ = ["main", "progress_line"]
@@ -48,15 +50,20 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.write(("\r\033[K" + line) if tty else line + "\n")
         sys.stdout.flush()
 
+    # Ctrl-C sets a flag that the wait loop checks, rather than relying on a KeyboardInterrupt
+    # reaching this loop through rospy/actionlib code (once, in a full test run, Ctrl-C during the
+    # first move did not cancel and the job ran to the end; the cause was not found). The handler
+    # is installed even where SIGINT was ignored at start, so Ctrl-C always cancels.
+    interrupted = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     client.send_goal(ArrangeGoal(goal_pattern=args.goal_pattern, arm_policy=args.arm, dry_run=args.dry_run),
                      feedback_cb=on_feedback)
-    try:
-        while not client.wait_for_result(rospy.Duration(0.2)):
-            pass
-    except KeyboardInterrupt:
-        print("\ntube-arrange: cancelling; the robot stops safely ...", file=sys.stderr)
-        client.cancel_goal()
-        client.wait_for_result(rospy.Duration(60.0))
+    while not client.wait_for_result(rospy.Duration(0.2)):
+        if interrupted.is_set():
+            print("\ntube-arrange: cancelling; the robot stops safely ...", file=sys.stderr)
+            client.cancel_goal()
+            client.wait_for_result(rospy.Duration(60.0))
+            break
     res = client.get_result()
     if tty:
         sys.stdout.write("\n")
