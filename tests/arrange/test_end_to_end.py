@@ -72,16 +72,18 @@ def test_action_cancel_stops_safely_and_loses_no_tube(cell):
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
     deadline = time.monotonic() + 180
+    alive = None  # was the client still running when Ctrl-C was sent (for the failure message)?
     for line in proc.stdout:
         lines.append(line)
         if "execute" in line and "move 1/" in line:
             time.sleep(1.0)  # somewhere inside the first move
+            alive = proc.poll() is None
             proc.send_signal(signal.SIGINT)
             break
         assert time.monotonic() < deadline, "".join(lines)
     out, _ = proc.communicate(timeout=180)
     text = "".join(lines) + out
-    assert proc.returncode == 1, text
+    assert proc.returncode == 1, f"client running when Ctrl-C was sent: {alive}\n{text}"
     assert "FAILED: cancelled by the operator; robot stopped safely" in text
     truth = cell.ground_truth()
     assert tubes_accounted(truth) == N_TUBES and not truth["loose_tubes"], truth
