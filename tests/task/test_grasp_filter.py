@@ -35,14 +35,18 @@ def states(draw):
 def test_simple_filter_allows_exactly_the_legal_moves(state):
     # one or two racks: every pick and every move the filter allows is legal, and back
     filt = SimpleFilter(state.layout)
-    generic = GraspFilter.place_mask  # the table-driven answer, against the bitboard one
     lay = state.layout
     tubes = [i for i, h in enumerate(lay.holes) if h is not None and state.cells[i] != ord(".")]
     empties = [i for i, h in enumerate(lay.holes) if h is not None and state.cells[i] == ord(".")]
     for s in tubes:
         ch = chr(state.cells[s])
         mask = filt.place_mask(state.cells, s)
-        assert mask == generic(filt, state.cells, s)
+        # the tables (used for blockers) answer as the bitboards (used for the moves)
+        k = state.cells[s]
+        assert GraspFilter.free(filt, state.cells, s, k) == filt.free(state.cells, s, k)
+        for d in empties:
+            assert GraspFilter.free(filt, state.cells, d, k, s) == filt.free(state.cells, d, k, skip=s)
+            assert GraspFilter.move_ok(filt, state.cells, s, d) == filt.move_ok(state.cells, s, d)
         for d in empties:
             legal = is_legal(state, TaskMove(ch, lay.holes[s], lay.holes[d]))
             assert filt.move_ok(state.cells, s, d) == legal == bool(mask >> d & 1)
