@@ -23,7 +23,6 @@ from tube_planner_daemon.task.state import TaskState, _bits, accessible_mask, oc
 
 __all__ = ["blocker_bound", "blocker_constraints", "home_constraints", "plan_lower_bound"]
 
-_EMPTY_B = ord(".")
 _MAX_NODES = 20_000  #: branch-and-bound nodes before the bound settles for what it proved
 
 
@@ -63,16 +62,10 @@ def home_constraints(state: TaskState) -> list[tuple[int, tuple[tuple[int, ...],
     lay = state.layout
     cells = state.cells
     admit = lay.admit
-    occ = right = 0
+    occ, right = occupancy_and_right(lay, cells)
     count: dict[int, int] = {}
-    for i, b in enumerate(cells):
-        if b != _EMPTY_B:
-            bit = 1 << i
-            occ |= bit
-            if admit[b] & bit:
-                right |= bit
-            else:
-                count[b] = count.get(b, 0) + 1
+    for i in _bits(occ & ~right):
+        count[cells[i]] = count.get(cells[i], 0) + 1
     out = []
     for t, k in sorted(count.items()):
         cand = admit[t] & lay.real_mask & ~right

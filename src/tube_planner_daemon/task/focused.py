@@ -555,7 +555,6 @@ class FocusedSearch:
                  name: str = "focused task search") -> None:
         self.state = state
         self.name = name
-        self.expanded = 0
         lb = state.misplaced()
         self._final: TaskPlanResult | None = None
         why = capacity_problem(state)
@@ -599,7 +598,6 @@ class FocusedSearch:
                 return replace(res, expanded=expanded, time_s=time.monotonic() - t0)
             if res.status is TaskStatus.INFEASIBLE:
                 self._done[v] = res
-        self.expanded += expanded
         if all(d is not None for d in self._done):
             return replace(self._done[-1], expanded=expanded, time_s=time.monotonic() - t0)  # type: ignore[arg-type]
         return TaskPlanResult(TaskStatus.TIMEOUT, f"{self.name} exceeded {timeout_s:g} s ({expanded} states expanded, "
