@@ -40,8 +40,11 @@ import random
 import time
 from typing import Any, Mapping
 
+import numpy as np
+
 from tube_common.errors import ProblemFormatError, TubeError
 from tube_common.problem import Problem
+from tube_planner_daemon.task.batch import BoardBatch
 from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.dig import dig_out
 from tube_planner_daemon.task.fill import end_fill_problem, fill_shortfall
@@ -275,6 +278,7 @@ _DIG_MAX = 4  #: fallback from a stuck state with at most this many misplaced tu
 #: cost per goal hole the misplaced tubes lack (fill.py). Without records the escapes do
 #: without it: at 35 tubes they were 2-4 times slower with it, solving the same instances.
 _UNFILLABLE = 2
+_BATCH_MIN = 24  #: children of one state from which their guides are computed together (batch.py)
 _BURIED = 1  #: guide: extra cost of a misplaced tube that single moves of pickable tubes cannot free
 
 
@@ -299,6 +303,7 @@ class _Expander:
         self.dig_dest = False  # digging guide also counts opening a destination hole per type
         self.fill_weight = 0  # guide: cost per must-fill goal hole that cannot be filled (0: off)
         self._fill_cache: dict[tuple[int, tuple[tuple[int, int], ...]], int] = {}
+        self._batch = BoardBatch(self.lay)
         self.pattern_masks: dict[int, tuple[int, ...]] = {
             i: pattern_masks(self.lay, i) for i, hole in enumerate(self.lay.holes) if hole is not None
         }
@@ -324,6 +329,7 @@ class _Expander:
             misplaced |= v
         m = misplaced.bit_count()
         out: list[tuple[int, int, bytes, int, int]] = []
+        pending: list[tuple[int, int, int, bytes, int, int, int, int, int, int, int]] = []
         p = accessible_mask(lay, occ) & occ
         check_fill = bool(self.fill_weight) and m > 0
         if self.dig:
@@ -350,6 +356,8 @@ class _Expander:
             if direct_only:
                 dsts &= adm_k
             mis_wo = misplaced & ~low
+            base = bytearray(cells)  # this state with the tube picked
+            base[s] = _EMPTY_B
             while dsts:
                 lowd = dsts & -dsts
                 d = lowd.bit_length() - 1
@@ -358,9 +366,8 @@ class _Expander:
                     continue
                 d_ok = adm_k & lowd
                 m1 = m - s_mis + (0 if d_ok else 1)
-                child = bytearray(cells)
+                child = bytearray(base)
                 child[d] = k
-                child[s] = _EMPTY_B
                 if m1 == 0:
                     out.append((s, d, bytes(child), 0, 0))
                     continue
@@ -382,45 +389,71 @@ class _Expander:
                         guide += self.fill_weight * self.unfillable(occ_c, mis_c, mis_by_t)
                     out.append((s, d, bytes(child), m1, guide))
                     continue
-                a0 = accessible_mask(lay, occ_c)
-                # a1: holes whose blocking tubes could all be picked now (one move each)
-                a1 = accessible_mask(lay, occ_c & ~a0)
-                mis_c = mis_wo if d_ok else mis_wo | lowd
-                a0_pick = a0
-                child_b = None
-                if use_wm and mis_c & a0 & compiled.pick_hole_mask:
-                    # a misplaced tube whose pick is recorded as failed in its present pattern
-                    # counts as not pickable now: moving a neighbour (a new pattern) then pays
-                    child_b = bytes(child)
-                    for i in _bits(mis_c & a0 & compiled.pick_hole_mask):
-                        if compiled.pick_blocked(child_b, i):
-                            a0_pick &= ~(1 << i)
-                guide = m1 + (mis_c & ~a0_pick).bit_count() + _BURIED * (mis_c & ~a1).bit_count()
-                empty_c = real & ~occ_c
-                mis_by_t = {}
-                for t, mt in mis_t.items():
-                    if t == k:
-                        mt = (mt & ~low) | (0 if d_ok else lowd)
-                    if mt:
-                        mis_by_t[t] = mt
-                        e = empty_c & admit[t]
-                        ea = e & a0
-                        if use_wm and ea and not ea & ~compiled.place_hole_mask:
-                            # every open hole admitting the type has place records: drop the
-                            # ones whose present pattern is recorded as failed for this type
-                            if child_b is None:
-                                child_b = bytes(child)
-                            for i in _bits(ea):
-                                if compiled.place_pattern_blocked(child_b, i, t):
-                                    ea &= ~(1 << i)
-                        if not ea:
-                            guide += 1 if (e & a1 or not e) else 2
-                if check_fill:
-                    guide += self.fill_weight * self.unfillable(occ_c, mis_c, mis_by_t)
-                out.append((s, d, bytes(child), m1, guide))
+                # the guide: below, for all children at once where there are many
+                out.append(None)  # type: ignore[arg-type]
+                pending.append((len(out) - 1, s, d, bytes(child), m1, occ_c,
+                                mis_wo if d_ok else mis_wo | lowd, k, low, lowd, d_ok))
+        if pending:
+            if use_wm or check_fill or len(pending) < _BATCH_MIN:
+                for idx, s, d, child_b, m1, occ_c, mis_c, k, low, lowd, d_ok in pending:
+                    out[idx] = (s, d, child_b, m1,
+                                self._guide(mis_t, child_b, occ_c, mis_c, m1, k, low, lowd, d_ok, check_fill))
+            else:
+                self._batched_guides(out, pending, mis_t)
         self.evaluated += len(out)
         return m, out
 
+
+    def _guide(self, mis_t: dict[int, int], child_b: bytes, occ_c: int, mis_c: int, m1: int, k: int,
+               low: int, lowd: int, d_ok: int, check_fill: bool) -> int:
+        """The default guide of one child (see the class): ``mis_t`` the parent's misplaced
+        tubes per type, the child moved type ``k`` from bit ``low`` to bit ``lowd``."""
+        lay, admit, compiled, use_wm, real = self.lay, self.admit, self.compiled, self.use_wm, self.real
+        a0 = accessible_mask(lay, occ_c)
+        # a1: holes whose blocking tubes could all be picked now (one move each)
+        a1 = accessible_mask(lay, occ_c & ~a0)
+        a0_pick = a0
+        if use_wm and mis_c & a0 & compiled.pick_hole_mask:
+            # a misplaced tube whose pick is recorded as failed in its present pattern
+            # counts as not pickable now: moving a neighbour (a new pattern) then pays
+            for i in _bits(mis_c & a0 & compiled.pick_hole_mask):
+                if compiled.pick_blocked(child_b, i):
+                    a0_pick &= ~(1 << i)
+        guide = m1 + (mis_c & ~a0_pick).bit_count() + _BURIED * (mis_c & ~a1).bit_count()
+        empty_c = real & ~occ_c
+        mis_by_t = {}
+        for t, mt in mis_t.items():
+            if t == k:
+                mt = (mt & ~low) | (0 if d_ok else lowd)
+            if mt:
+                mis_by_t[t] = mt
+                e = empty_c & admit[t]
+                ea = e & a0
+                if use_wm and ea and not ea & ~compiled.place_hole_mask:
+                    # every open hole admitting the type has place records: drop the
+                    # ones whose present pattern is recorded as failed for this type
+                    for i in _bits(ea):
+                        if compiled.place_pattern_blocked(child_b, i, t):
+                            ea &= ~(1 << i)
+                if not ea:
+                    guide += 1 if (e & a1 or not e) else 2
+        if check_fill:
+            guide += self.fill_weight * self.unfillable(occ_c, mis_c, mis_by_t)
+        return guide
+
+    def _batched_guides(self, out: list, pending: list, mis_t: dict[int, int]) -> None:  # type: ignore[type-arg]
+        """:meth:`_guide` (no weight-map records, no fill term) of all ``pending`` children at
+        once (:class:`.batch.BoardBatch`), written into their places in ``out``."""
+        nb = self._batch.nbytes
+        occs = [e[5].to_bytes(nb, "little") for e in pending]
+        miss = [e[6].to_bytes(nb, "little") for e in pending]
+        # per child, the type whose last misplaced tube it moved home (-1: none)
+        gone = np.fromiter((e[7] if e[10] and not mis_t.get(e[7], 0) & ~e[8] else -1 for e in pending),
+                           dtype=np.int64, count=len(pending))
+        types = [(t, self.admit[t] & self.real, gone != t) for t in mis_t]
+        guides = self._batch.guides(occs, miss, [e[4] for e in pending], types, _BURIED)
+        for e, g in zip(pending, guides):
+            out[e[0]] = (e[1], e[2], e[3], e[4], g)
 
     def shortfall(self, cells: bytes) -> int:
         """:func:`.fill.fill_shortfall` of the state ``cells``."""
@@ -985,17 +1018,20 @@ def _local_search(  # type: ignore[no-untyped-def]
     for _depth in range(max_depth):
         # a state with fewer misplaced tubes is one direct move from a frontier state:
         # look for those first, expand everything only when there is none
+        # candidates as (key, m1, index, child, frontier index, src, dst, guide): the index
+        # keeps ties in generation order; the moves are built for the chosen ones only
         better = []
-        for fcells, seq in frontier:
+        for fi, (fcells, _seq) in enumerate(frontier):
             tick()
             for s, d, child, m1, guide in exp.children(fcells, direct_only=True)[1]:
                 if m1 < m and child not in committed:
                     key = guide + noise * rand() if rand is not None else guide
-                    better.append((key, m1, child, seq + ((s, d),), guide))
+                    better.append((key, m1, len(better), child, fi, s, d, guide))
         if better:
-            return min(better, key=lambda e: (e[0], e[1]))
+            e = min(better)
+            return e[0], e[1], e[3], frontier[e[4]][1] + ((e[5], e[6]),), e[7]
         rest = []
-        for fcells, seq in frontier:
+        for fi, (fcells, _seq) in enumerate(frontier):
             tick()
             _, kids = exp.children(fcells)
             for s, d, child, m1, guide in kids:
@@ -1003,9 +1039,9 @@ def _local_search(  # type: ignore[no-untyped-def]
                     continue
                 local.add(child)
                 key = guide + noise * rand() if rand is not None else guide
-                rest.append((key, m1, child, seq + ((s, d),), guide))
-        rest.sort(key=lambda e: (e[0], e[1]))
-        frontier = [(e[2], e[3]) for e in rest[:beam]]
+                rest.append((key, m1, len(rest), child, fi, s, d, guide))
+        rest.sort()
+        frontier = [(e[3], frontier[e[4]][1] + ((e[5], e[6]),)) for e in rest[:beam]]
         if not frontier:
             break
     return None

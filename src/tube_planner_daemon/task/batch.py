@@ -1,0 +1,111 @@
+"""The hill-climbing guide of many child states at once: their bitboards side by side in one int.
+
+A Python big-int operation costs about the same for one 84-bit rack bitboard as for a
+hundred of them packed into one int, so the access levels (:func:`.state.access_levels`'
+``a0`` and the holes ``a1`` whose filter patterns hold only pickable tubes) of all the
+children of a state are computed with one sequence of shifts on the packed occupancies,
+and the per-child counts come out of numpy views of the packed results.
+
+Each board takes a slot of ``nbytes`` whole bytes (at least the layout's padded size).
+Shifts by at most ``stride + 1`` cannot carry a tube into another slot's holes: every real
+hole is more than ``stride`` bits from both ends of its board (the padding ring), and
+results are masked with the replicated real holes. The filter is written on occupancy
+(a pattern is blocked if one of its holes is occupied), so the zeros shifted in are empty
+holes, as holes off the rack are. :class:`tube_planner_daemon.task.search._Expander` uses
+this for states with many children and is tested to give the same guides as its one-child
+code (``tests/task/test_task_batch.py``).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from tube_planner_daemon.task.state import RackLayout
+
+__all__ = ["BoardBatch"]
+
+_POP = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)  #: set bits per byte
+
+
+class BoardBatch:
+    """Packed-board arithmetic for one layout (immutable after construction, caches aside)."""
+
+    def __init__(self, layout: RackLayout) -> None:
+        self.stride = layout.stride
+        self.nbytes = (layout.size + 7) // 8  #: bytes per board slot
+        self.width = 8 * self.nbytes  #: bits per board slot
+        self.real = layout.real_mask
+        self._rep: dict[int, int] = {}  # n -> int with bit 0 of each of n slots set
+
+    def pack(self, boards: Sequence[bytes]) -> int:
+        """One int of the boards given as ``nbytes`` little-endian bytes each, board 0 lowest."""
+        return int.from_bytes(b"".join(boards), "little")
+
+    def replicate(self, mask: int, n: int) -> int:
+        """``mask`` in each of ``n`` slots."""
+        rep = self._rep.get(n)
+        if rep is None:
+            rep = ((1 << (n * self.width)) - 1) // ((1 << self.width) - 1)
+            if len(self._rep) > 4096:
+                self._rep.clear()
+            self._rep[n] = rep
+        return mask * rep
+
+    def accessible(self, occ: int, real: int) -> int:
+        """Per slot, :func:`.state.accessible_mask` of packed occupancies ``occ`` (``real``: the
+        replicated real holes)."""
+        s = self.stride
+        ou, od, ol, orr = occ << s, occ >> s, occ << 1, occ >> 1
+        oul, our, odl, odr = occ << (s + 1), occ << (s - 1), occ >> (s - 1), occ >> (s + 1)
+        top = oul | ou | our
+        bottom = odl | od | odr
+        blocked = (ou | od) & (ol | orr) & (top | ((ol | odl) & (orr | odr))) & (bottom | ((ol | oul) & (orr | our)))
+        return real & ~blocked
+
+    def slots(self, x: int, n: int) -> np.ndarray:
+        """The ``n`` slots of ``x`` as an ``(n, nbytes)`` uint8 array."""
+        return np.frombuffer(x.to_bytes(n * self.nbytes, "little"), dtype=np.uint8).reshape(n, self.nbytes)
+
+    def popcounts(self, x: int, n: int) -> np.ndarray:
+        """Set bits per slot of ``x``."""
+        return _POP[self.slots(x, n)].sum(axis=1)
+
+    def guides(
+        self,
+        occs: Sequence[bytes],
+        misplaced: Sequence[bytes],
+        m1: Sequence[int],
+        types: Sequence[tuple[int, int, np.ndarray]],
+        buried: int,
+    ) -> list[int]:
+        """The default guide of :class:`~tube_planner_daemon.task.search._Expander` per child:
+        ``m1`` + misplaced tubes not pickable now + ``buried`` x misplaced tubes whose every
+        pattern holds a tube not pickable now + per type with misplaced tubes 0 / 1 / 2 for
+        its best empty admitting hole (1 also when none is empty).
+
+        Args:
+            occs: per child, its occupancy as ``nbytes`` little-endian bytes.
+            misplaced: per child, its misplaced tubes, the same way.
+            m1: per child, its misplaced count.
+            types: per type with misplaced tubes in the parent, ``(type, admitting real holes,
+                bool array: the child has misplaced tubes of the type)``.
+            buried: weight of a buried misplaced tube.
+        """
+        n = len(occs)
+        real = self.replicate(self.real, n)
+        occ = self.pack(occs)
+        mis = self.pack(misplaced)
+        a0 = self.accessible(occ, real)
+        a1 = self.accessible(occ & ~a0, real)
+        g = np.asarray(m1, dtype=np.int64) + self.popcounts(mis & ~a0, n) + buried * self.popcounts(mis & ~a1, n)
+        empty = real & ~occ
+        for _, admit, present in types:
+            e = empty & self.replicate(admit, n)
+            open_now = self.slots(e & a0, n).any(axis=1)
+            open_soon = self.slots(e & a1, n).any(axis=1)
+            none_empty = ~self.slots(e, n).any(axis=1)
+            term = np.where(open_now, 0, np.where(open_soon | none_empty, 1, 2))
+            g += np.where(present, term, 0)
+        return g.tolist()

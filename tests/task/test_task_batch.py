@@ -1,0 +1,73 @@
+"""Tests of task.batch (many boards in one int): the packed filter is the one-board filter, and
+the expander's guides computed for all children at once are those of its one-child code."""
+
+from __future__ import annotations
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tube_planner_daemon.task import TaskState, WeightMap, accessible_mask
+from tube_planner_daemon.task import search
+from tube_planner_daemon.task.batch import BoardBatch
+
+from test_task_search import problem
+
+
+@st.composite
+def rack_states(draw):
+    """One or two racks up to 5x10, 2-3 tube types, goals with all of '.', '*' and types."""
+    racks = []
+    for r in range(draw(st.integers(1, 2))):
+        rows, cols = draw(st.integers(1, 5)), draw(st.integers(1, 10))
+        fill = draw(st.sampled_from(["12..", "123.", "1233..", "12"]))
+        cells = "/".join("".join(draw(st.lists(st.sampled_from(fill), min_size=cols, max_size=cols)))
+                         for _ in range(rows))
+        goal = "/".join("".join(draw(st.lists(st.sampled_from("123*."), min_size=cols, max_size=cols)))
+                        for _ in range(rows))
+        racks.append((f"r{r}", cells, goal))
+    return TaskState.from_problem(problem(*racks))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(rack_states(), min_size=1, max_size=1).flatmap(
+    lambda s: st.tuples(st.just(s[0]), st.lists(st.integers(0, 2**200), min_size=1, max_size=40))))
+def test_packed_filter_equals_the_one_board_filter(args):
+    state, seeds = args
+    lay = state.layout
+    batch = BoardBatch(lay)
+    occs = [x & lay.real_mask for x in seeds]
+    packed = batch.pack([o.to_bytes(batch.nbytes, "little") for o in occs])
+    real = batch.replicate(lay.real_mask, len(occs))
+    a0 = batch.accessible(packed, real)
+    a1 = batch.accessible(packed & ~a0, real)
+    low = (1 << batch.width) - 1
+    for k, o in enumerate(occs):
+        want0 = accessible_mask(lay, o)
+        assert a0 >> (k * batch.width) & low == want0
+        assert a1 >> (k * batch.width) & low == accessible_mask(lay, o & ~want0)
+    # per-slot counts and the board of slot k
+    counts = batch.popcounts(packed, len(occs))
+    assert list(counts) == [o.bit_count() for o in occs]
+
+
+@settings(max_examples=150, deadline=None)
+@given(rack_states(), st.booleans())
+def test_batched_guides_equal_the_one_child_guides(state, direct_only):
+    exp = search._Expander(state, WeightMap())
+    cells = state.cells
+    saved = search._BATCH_MIN
+    try:
+        search._BATCH_MIN = 1  # every state's children together
+        batched = exp.children(cells, direct_only)
+        search._BATCH_MIN = 10**9  # one child at a time
+        single = exp.children(cells, direct_only)
+    finally:
+        search._BATCH_MIN = saved
+    assert batched == single
+    m = state.misplaced()
+    if not direct_only:  # one child per legal move
+        assert len(single[1]) == len(state.legal_moves())
+    for _s, _d, child, m1, guide in single[1]:
+        assert m1 == TaskState(state.layout, child).misplaced() and guide >= m1
+        if direct_only:  # a misplaced tube went home
+            assert m1 == m - 1
