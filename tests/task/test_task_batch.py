@@ -50,10 +50,15 @@ def test_packed_filter_equals_the_one_board_filter(args):
     assert list(counts) == [o.bit_count() for o in occs]
 
 
-@settings(max_examples=150, deadline=None)
-@given(rack_states(), st.booleans())
-def test_batched_guides_equal_the_one_child_guides(state, direct_only):
+@settings(max_examples=200, deadline=None)
+@given(rack_states(), st.booleans(), st.sampled_from(["plain", "dig", "dig_dest", "dig_fill", "fill"]))
+def test_batched_guides_equal_the_one_child_guides(state, direct_only, mode):
     exp = search._Expander(state, WeightMap())
+    # the guides of the hill-climb (plain), of its digging steps (with or without destination
+    # holes) and with the fill term of stuck climbs
+    exp.dig = mode.startswith("dig")
+    exp.dig_dest = mode == "dig_dest"
+    exp.fill_weight = search._UNFILLABLE if mode.endswith("fill") else 0
     cells = state.cells
     saved = search._BATCH_MIN
     try:
@@ -65,7 +70,7 @@ def test_batched_guides_equal_the_one_child_guides(state, direct_only):
         search._BATCH_MIN = saved
     assert batched == single
     m = state.misplaced()
-    if not direct_only:  # one child per legal move
+    if not direct_only and not exp.dig:  # one child per legal move (digging moves only tubes near misplaced ones)
         assert len(single[1]) == len(state.legal_moves())
     for _s, _d, child, m1, guide in single[1]:
         assert m1 == TaskState(state.layout, child).misplaced() and guide >= m1

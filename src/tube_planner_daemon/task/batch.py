@@ -18,15 +18,23 @@ code (``tests/task/test_task_batch.py``).
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 
 from tube_planner_daemon.task.state import RackLayout
 
-__all__ = ["BoardBatch"]
+__all__ = ["BoardBatch", "HolePatterns"]
 
 _POP = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)  #: set bits per byte
+
+
+class HolePatterns(NamedTuple):
+    """The filter patterns of every real hole as a matrix (for :meth:`BoardBatch.dig_guides`)."""
+
+    holes: np.ndarray  #: bit index of each real hole, ascending (H)
+    matrix: np.ndarray  #: (H, 6 H) float32: 1 where hole j lies in pattern p of hole h (column 6 h + p)
+    column_of: Mapping[int, int]  #: bit index -> its position in ``holes``
 
 
 class BoardBatch:
@@ -108,4 +116,50 @@ class BoardBatch:
             none_empty = ~self.slots(e, n).any(axis=1)
             term = np.where(open_now, 0, np.where(open_soon | none_empty, 1, 2))
             g += np.where(present, term, 0)
+        return g.tolist()
+
+    def hole_patterns(self, pattern_masks: Mapping[int, Sequence[int]]) -> HolePatterns:
+        """:class:`HolePatterns` from each real hole's six pattern bitboards."""
+        holes = np.array(sorted(pattern_masks), dtype=np.int64)
+        column_of = {int(b): j for j, b in enumerate(holes)}
+        n_pat = len(next(iter(pattern_masks.values()))) if pattern_masks else 6
+        matrix = np.zeros((len(holes), n_pat * len(holes)), dtype=np.float32)
+        for h, b in enumerate(holes):
+            for p, mask in enumerate(pattern_masks[int(b)]):
+                for j in range(mask.bit_length()):
+                    if mask >> j & 1:
+                        matrix[column_of[j], n_pat * h + p] = 1.0
+        return HolePatterns(holes, matrix, column_of)
+
+    def bits(self, x: int, n: int, holes: np.ndarray) -> np.ndarray:
+        """``(n, H)`` uint8: per slot of ``x``, its bits at the hole indices ``holes``."""
+        return np.unpackbits(self.slots(x, n), axis=1, bitorder="little")[:, holes]
+
+    def dig_guides(
+        self,
+        occs: Sequence[bytes],
+        misplaced: Sequence[bytes],
+        m1: Sequence[int],
+        types: Sequence[tuple[int, int, np.ndarray]],
+        patterns: HolePatterns,
+    ) -> list[int]:
+        """The digging guide of :class:`~tube_planner_daemon.task.search._Expander` per child:
+        ``m1`` + per misplaced tube its cheapest filter pattern (a tube in it costs 1, 3 if
+        it is not pickable now) + per type in ``types`` (as for :meth:`guides`, the types
+        the child has misplaced tubes of) the same cost of its cheapest empty admitting hole,
+        at most 2."""
+        n = len(occs)
+        real = self.replicate(self.real, n)
+        occ = self.pack(occs)
+        hard = occ & ~self.accessible(occ, real)
+        holes = patterns.holes
+        weight = self.bits(occ, n, holes) + 2 * self.bits(hard, n, holes)
+        n_pat = patterns.matrix.shape[1] // max(1, len(holes))
+        cost = (weight.astype(np.float32) @ patterns.matrix).reshape(n, len(holes), n_pat).min(axis=2)
+        g = np.asarray(m1, dtype=np.int64) + (cost * self.bits(self.pack(misplaced), n, holes)).sum(axis=1).astype(np.int64)
+        empty = real & ~occ
+        for _, admit, present in types:
+            e = self.bits(empty & self.replicate(admit, n), n, holes).astype(bool)
+            best = np.minimum(np.where(e, cost, 2.0).min(axis=1), 2.0).astype(np.int64)
+            g += np.where(present, best, 0)
         return g.tolist()

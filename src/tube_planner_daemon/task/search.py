@@ -307,6 +307,7 @@ class _Expander:
         self.pattern_masks: dict[int, tuple[int, ...]] = {
             i: pattern_masks(self.lay, i) for i, hole in enumerate(self.lay.holes) if hole is not None
         }
+        self._hole_patterns = self._batch.hole_patterns(self.pattern_masks)
 
     def children(
         self, cells: bytes, direct_only: bool = False
@@ -372,28 +373,31 @@ class _Expander:
                     out.append((s, d, bytes(child), 0, 0))
                     continue
                 occ_c = occ_s | lowd
-                if self.dig:
-                    mis_c = mis_wo if d_ok else mis_wo | lowd
-                    types_c = (
-                        [t for t, mt in mis_t.items() if (mt & ~low if t == k else mt) or (t == k and not d_ok)]
-                        if self.dig_dest else ()
-                    )
-                    guide = self._dig_guide(occ_c, m1, mis_c, types_c)
-                    if check_fill:
-                        mis_by_t = {}
-                        for t, mt in mis_t.items():
-                            if t == k:
-                                mt = (mt & ~low) | (0 if d_ok else lowd)
-                            if mt:
-                                mis_by_t[t] = mt
-                        guide += self.fill_weight * self.unfillable(occ_c, mis_c, mis_by_t)
-                    out.append((s, d, bytes(child), m1, guide))
-                    continue
                 # the guide: below, for all children at once where there are many
                 out.append(None)  # type: ignore[arg-type]
                 pending.append((len(out) - 1, s, d, bytes(child), m1, occ_c,
                                 mis_wo if d_ok else mis_wo | lowd, k, low, lowd, d_ok))
-        if pending:
+        if pending and self.dig:
+            if len(pending) < _BATCH_MIN:
+                for idx, s, d, child_b, m1, occ_c, mis_c, k, low, lowd, d_ok in pending:
+                    types_c = (
+                        [t for t, mt in mis_t.items() if (mt & ~low if t == k else mt) or (t == k and not d_ok)]
+                        if self.dig_dest else ()
+                    )
+                    out[idx] = (s, d, child_b, m1, self._dig_guide(occ_c, m1, mis_c, types_c))
+            else:
+                self._batched_dig_guides(out, pending, mis_t)
+            if check_fill:
+                for idx, s, d, child_b, m1, occ_c, mis_c, k, low, lowd, d_ok in pending:
+                    mis_by_t = {}
+                    for t, mt in mis_t.items():
+                        if t == k:
+                            mt = (mt & ~low) | (0 if d_ok else lowd)
+                        if mt:
+                            mis_by_t[t] = mt
+                    e = out[idx]
+                    out[idx] = (s, d, child_b, m1, e[4] + self.fill_weight * self.unfillable(occ_c, mis_c, mis_by_t))
+        elif pending:
             if use_wm or check_fill or len(pending) < _BATCH_MIN:
                 for idx, s, d, child_b, m1, occ_c, mis_c, k, low, lowd, d_ok in pending:
                     out[idx] = (s, d, child_b, m1,
@@ -444,6 +448,23 @@ class _Expander:
     def _batched_guides(self, out: list, pending: list, mis_t: dict[int, int]) -> None:  # type: ignore[type-arg]
         """:meth:`_guide` (no weight-map records, no fill term) of all ``pending`` children at
         once (:class:`.batch.BoardBatch`), written into their places in ``out``."""
+        occs, miss, types = self._batch_inputs(pending, mis_t)
+        guides = self._batch.guides(occs, miss, [e[4] for e in pending], types, _BURIED)
+        for e, g in zip(pending, guides):
+            out[e[0]] = (e[1], e[2], e[3], e[4], g)
+
+    def _batched_dig_guides(self, out: list, pending: list, mis_t: dict[int, int]) -> None:  # type: ignore[type-arg]
+        """:meth:`_dig_guide` of all ``pending`` children at once (with the types of misplaced
+        tubes when digging for destinations too), written into their places in ``out``."""
+        occs, miss, types = self._batch_inputs(pending, mis_t)
+        guides = self._batch.dig_guides(occs, miss, [e[4] for e in pending],
+                                        types if self.dig_dest else [], self._hole_patterns)
+        for e, g in zip(pending, guides):
+            out[e[0]] = (e[1], e[2], e[3], e[4], g)
+
+    def _batch_inputs(self, pending: list, mis_t: dict[int, int]):  # type: ignore[no-untyped-def,type-arg]
+        """Occupancy and misplaced bytes per child and ``(type, admitting holes, present per
+        child)`` per type with misplaced tubes in the parent, for :class:`.batch.BoardBatch`."""
         nb = self._batch.nbytes
         occs = [e[5].to_bytes(nb, "little") for e in pending]
         miss = [e[6].to_bytes(nb, "little") for e in pending]
@@ -451,9 +472,7 @@ class _Expander:
         gone = np.fromiter((e[7] if e[10] and not mis_t.get(e[7], 0) & ~e[8] else -1 for e in pending),
                            dtype=np.int64, count=len(pending))
         types = [(t, self.admit[t] & self.real, gone != t) for t in mis_t]
-        guides = self._batch.guides(occs, miss, [e[4] for e in pending], types, _BURIED)
-        for e, g in zip(pending, guides):
-            out[e[0]] = (e[1], e[2], e[3], e[4], g)
+        return occs, miss, types
 
     def shortfall(self, cells: bytes) -> int:
         """:func:`.fill.fill_shortfall` of the state ``cells``."""
