@@ -126,9 +126,10 @@ class BoardBatch:
         matrix = np.zeros((len(holes), n_pat * len(holes)), dtype=np.float32)
         for h, b in enumerate(holes):
             for p, mask in enumerate(pattern_masks[int(b)]):
-                for j in range(mask.bit_length()):
-                    if mask >> j & 1:
-                        matrix[column_of[j], n_pat * h + p] = 1.0
+                while mask:
+                    low = mask & -mask
+                    mask ^= low
+                    matrix[column_of[low.bit_length() - 1], n_pat * h + p] = 1.0
         return HolePatterns(holes, matrix, column_of)
 
     def bits(self, x: int, n: int, holes: np.ndarray) -> np.ndarray:

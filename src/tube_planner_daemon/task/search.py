@@ -44,7 +44,7 @@ import numpy as np
 
 from tube_common.errors import ProblemFormatError, TubeError
 from tube_common.problem import Problem
-from tube_planner_daemon.task.batch import BoardBatch
+from tube_planner_daemon.task.batch import BoardBatch, HolePatterns
 from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.dig import dig_out
 from tube_planner_daemon.task.fill import end_fill_problem, fill_shortfall
@@ -307,7 +307,7 @@ class _Expander:
         self.pattern_masks: dict[int, tuple[int, ...]] = {
             i: pattern_masks(self.lay, i) for i, hole in enumerate(self.lay.holes) if hole is not None
         }
-        self._hole_patterns = self._batch.hole_patterns(self.pattern_masks)
+        self._hole_patterns: HolePatterns | None = None  # built when digging first needs it
 
     def children(
         self, cells: bytes, direct_only: bool = False
@@ -456,6 +456,8 @@ class _Expander:
     def _batched_dig_guides(self, out: list, pending: list, mis_t: dict[int, int]) -> None:  # type: ignore[type-arg]
         """:meth:`_dig_guide` of all ``pending`` children at once (with the types of misplaced
         tubes when digging for destinations too), written into their places in ``out``."""
+        if self._hole_patterns is None:
+            self._hole_patterns = self._batch.hole_patterns(self.pattern_masks)
         occs, miss, types = self._batch_inputs(pending, mis_t)
         guides = self._batch.dig_guides(occs, miss, [e[4] for e in pending],
                                         types if self.dig_dest else [], self._hole_patterns)
