@@ -182,3 +182,33 @@ def test_unknown_holes_cannot_be_planned():
     p = parse_problem("racks:\n- name: main\n  state: '1 ?'\n  goal: '* *'\n", allow_unknown=True)
     with pytest.raises(ProblemFormatError, match=r"rack 'main' state row 0 col 1: '\?' is not a known hole"):
         TaskState.from_problem(p)
+
+
+@st.composite
+def _layouts_and_cells(draw):
+    racks = []
+    for r in range(draw(st.integers(1, 2))):
+        rows, cols = draw(st.integers(1, 5)), draw(st.integers(1, 10))
+        cells = "/".join("".join(draw(st.lists(st.sampled_from("12."), min_size=cols, max_size=cols)))
+                         for _ in range(rows))
+        racks.append((f"r{r}", cells, "/".join("*" * cols for _ in range(rows))))
+    return make_state(*racks)
+
+
+@settings(max_examples=150, deadline=None)
+@given(_layouts_and_cells())
+def test_neighbourhood_is_the_3x3_pattern_with_hash_off_the_rack(state):
+    # the weight map's key: written out here hole by hole, the layout slices its rows
+    lay = state.layout
+    for i, hole in enumerate(lay.holes):
+        if hole is None:
+            continue
+        rows = []
+        for dr in (-1, 0, 1):
+            row = ""
+            for dc in (-1, 0, 1):
+                j = i + dr * lay.stride + dc
+                row += chr(state.cells[j]) if lay.holes[j] is not None else "#"
+            rows.append(row)
+        assert lay.neighbourhood(state.cells, i) == "/".join(rows)
+        assert lay.neighbourhood(bytearray(state.cells), i) == "/".join(rows)

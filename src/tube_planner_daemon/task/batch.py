@@ -87,6 +87,7 @@ class BoardBatch:
         m1: Sequence[int],
         types: Sequence[tuple[int, int, np.ndarray]],
         buried: int,
+        open_holes: list[int] | None = None,
     ) -> list[int]:
         """The default guide of :class:`~tube_planner_daemon.task.search._Expander` per child:
         ``m1`` + misplaced tubes not pickable now + ``buried`` x misplaced tubes whose every
@@ -100,6 +101,8 @@ class BoardBatch:
             types: per type with misplaced tubes in the parent, ``(type, admitting real holes,
                 bool array: the child has misplaced tubes of the type)``.
             buried: weight of a buried misplaced tube.
+            open_holes: if given, each child's holes with an empty filter pattern (``a0``) are
+                appended to it.
         """
         n = len(occs)
         real = self.replicate(self.real, n)
@@ -107,6 +110,9 @@ class BoardBatch:
         mis = self.pack(misplaced)
         a0 = self.accessible(occ, real)
         a1 = self.accessible(occ & ~a0, real)
+        if open_holes is not None:
+            raw, nb = a0.to_bytes(n * self.nbytes, "little"), self.nbytes
+            open_holes.extend(int.from_bytes(raw[k * nb : (k + 1) * nb], "little") for k in range(n))
         g = np.asarray(m1, dtype=np.int64) + self.popcounts(mis & ~a0, n) + buried * self.popcounts(mis & ~a1, n)
         empty = real & ~occ
         for _, admit, present in types:

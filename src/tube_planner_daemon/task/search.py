@@ -389,21 +389,34 @@ class _Expander:
                 self._batched_dig_guides(out, pending, mis_t)
             if check_fill:
                 for idx, s, d, child_b, m1, occ_c, mis_c, k, low, lowd, d_ok in pending:
-                    mis_by_t = {}
-                    for t, mt in mis_t.items():
-                        if t == k:
-                            mt = (mt & ~low) | (0 if d_ok else lowd)
-                        if mt:
-                            mis_by_t[t] = mt
-                    e = out[idx]
-                    out[idx] = (s, d, child_b, m1, e[4] + self.fill_weight * self.unfillable(occ_c, mis_c, mis_by_t))
+                    fill = self.unfillable(occ_c, mis_c, _mis_by_type(mis_t, k, low, lowd, d_ok))
+                    out[idx] = (s, d, child_b, m1, out[idx][4] + self.fill_weight * fill)
         elif pending:
-            if use_wm or check_fill or len(pending) < _BATCH_MIN:
+            if len(pending) < _BATCH_MIN:
                 for idx, s, d, child_b, m1, occ_c, mis_c, k, low, lowd, d_ok in pending:
                     out[idx] = (s, d, child_b, m1,
                                 self._guide(mis_t, child_b, occ_c, mis_c, m1, k, low, lowd, d_ok, check_fill))
             else:
-                self._batched_guides(out, pending, mis_t)
+                a0s: list[int] | None = [] if use_wm else None
+                self._batched_guides(out, pending, mis_t, a0s)
+                if use_wm or check_fill:
+                    # where a record could change a child's guide (the conditions of _guide),
+                    # the guide one by one; else the batched guide plus the fill term
+                    pick_holes, place_holes = compiled.pick_hole_mask, compiled.place_hole_mask
+                    for j, (idx, s, d, child_b, m1, occ_c, mis_c, k, low, lowd, d_ok) in enumerate(pending):
+                        mis_by_t = _mis_by_type(mis_t, k, low, lowd, d_ok)
+                        if a0s is not None:
+                            a0 = a0s[j]
+                            open_c = real & ~occ_c & a0
+                            if mis_c & a0 & pick_holes or any(
+                                (ea := open_c & admit[t]) and not ea & ~place_holes for t in mis_by_t
+                            ):
+                                out[idx] = (s, d, child_b, m1, self._guide(mis_t, child_b, occ_c, mis_c, m1, k, low,
+                                                                           lowd, d_ok, check_fill))
+                                continue
+                        if check_fill:
+                            fill = self.unfillable(occ_c, mis_c, mis_by_t)
+                            out[idx] = (s, d, child_b, m1, out[idx][4] + self.fill_weight * fill)
         self.evaluated += len(out)
         return m, out
 
@@ -425,31 +438,29 @@ class _Expander:
                     a0_pick &= ~(1 << i)
         guide = m1 + (mis_c & ~a0_pick).bit_count() + _BURIED * (mis_c & ~a1).bit_count()
         empty_c = real & ~occ_c
-        mis_by_t = {}
-        for t, mt in mis_t.items():
-            if t == k:
-                mt = (mt & ~low) | (0 if d_ok else lowd)
-            if mt:
-                mis_by_t[t] = mt
-                e = empty_c & admit[t]
-                ea = e & a0
-                if use_wm and ea and not ea & ~compiled.place_hole_mask:
-                    # every open hole admitting the type has place records: drop the
-                    # ones whose present pattern is recorded as failed for this type
-                    for i in _bits(ea):
-                        if compiled.place_pattern_blocked(child_b, i, t):
-                            ea &= ~(1 << i)
-                if not ea:
-                    guide += 1 if (e & a1 or not e) else 2
+        mis_by_t = _mis_by_type(mis_t, k, low, lowd, d_ok)
+        for t in mis_by_t:
+            e = empty_c & admit[t]
+            ea = e & a0
+            if use_wm and ea and not ea & ~compiled.place_hole_mask:
+                # every open hole admitting the type has place records: drop the
+                # ones whose present pattern is recorded as failed for this type
+                for i in _bits(ea):
+                    if compiled.place_pattern_blocked(child_b, i, t):
+                        ea &= ~(1 << i)
+            if not ea:
+                guide += 1 if (e & a1 or not e) else 2
         if check_fill:
             guide += self.fill_weight * self.unfillable(occ_c, mis_c, mis_by_t)
         return guide
 
-    def _batched_guides(self, out: list, pending: list, mis_t: dict[int, int]) -> None:  # type: ignore[type-arg]
+    def _batched_guides(self, out: list, pending: list, mis_t: dict[int, int],  # type: ignore[type-arg]
+                        open_holes: list[int] | None = None) -> None:
         """:meth:`_guide` (no weight-map records, no fill term) of all ``pending`` children at
-        once (:class:`.batch.BoardBatch`), written into their places in ``out``."""
+        once (:class:`.batch.BoardBatch`), written into their places in ``out``; each child's
+        ``a0`` appended to ``open_holes`` if given."""
         occs, miss, types = self._batch_inputs(pending, mis_t)
-        guides = self._batch.guides(occs, miss, [e[4] for e in pending], types, _BURIED)
+        guides = self._batch.guides(occs, miss, [e[4] for e in pending], types, _BURIED, open_holes)
         for e, g in zip(pending, guides):
             out[e[0]] = (e[1], e[2], e[3], e[4], g)
 
@@ -526,6 +537,18 @@ class _Expander:
             total += best
         return total
 
+
+
+def _mis_by_type(mis_t: dict[int, int], k: int, low: int, lowd: int, d_ok: int) -> dict[int, int]:
+    """A child's misplaced tubes per type (of the types with misplaced tubes in its parent,
+    ``mis_t``), the child having moved type ``k`` from bit ``low`` to bit ``lowd``."""
+    out = {}
+    for t, mt in mis_t.items():
+        if t == k:
+            mt = (mt & ~low) | (0 if d_ok else lowd)
+        if mt:
+            out[t] = mt
+    return out
 
 
 def _plan_moves(start: TaskState, pairs: list[tuple[int, int]]) -> tuple[TaskMove, ...]:

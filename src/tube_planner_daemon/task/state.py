@@ -70,6 +70,8 @@ class RackLayout:
     admit: Mapping[int, int] = field(init=False, compare=False, repr=False)
     holes: tuple[HoleRef | None, ...] = field(init=False, compare=False, repr=False)
     rack_of: tuple[int, ...] = field(init=False, compare=False, repr=False)
+    #: per real hole, the positions in its :meth:`neighbourhood` string that lie off the rack
+    _off_rack: Mapping[int, tuple[int, ...]] = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if not self.names:
@@ -103,6 +105,12 @@ class RackLayout:
         set_(self, "admit", admit)
         set_(self, "holes", tuple(holes))
         set_(self, "rack_of", tuple(rack_of))
+        off_rack = {}
+        for i, hole in enumerate(holes):
+            if hole is not None:
+                off_rack[i] = tuple(4 * (dr + 1) + dc + 1 for dr in (-1, 0, 1) for dc in (-1, 0, 1)
+                                    if holes[i + dr * stride + dc] is None)
+        set_(self, "_off_rack", off_rack)
 
     @classmethod
     def from_problem(cls, problem: Problem | tuple[RackProblem, ...]) -> RackLayout:
@@ -140,6 +148,17 @@ class RackLayout:
 
     def neighbourhood(self, cells: bytes, i: int) -> str:
         """The 3x3 pattern around hole ``i``: three rows of three, ``/``-separated, ``#`` off the rack."""
+        off = self._off_rack.get(i)
+        if off is not None:
+            # a real hole: its three rows are slices of the padded cells (the weight map asks often)
+            s = self.stride
+            key = cells[i - s - 1 : i - s + 2] + b"/" + cells[i - 1 : i + 2] + b"/" + cells[i + s - 1 : i + s + 2]
+            if off:
+                b = bytearray(key)
+                for p in off:
+                    b[p] = 35  # '#'
+                key = bytes(b)
+            return key.decode("ascii")
         out = []
         for dr in (-1, 0, 1):
             row = []
