@@ -80,6 +80,13 @@ class BoardBatch:
         """Set bits per slot of ``x``."""
         return _POP[self.slots(x, n)].sum(axis=1)
 
+    def type_rows(self, gone: Sequence[int], types: Sequence[tuple[int, int]]) -> list[tuple[int, int, np.ndarray]]:
+        """The ``types`` argument of :meth:`guides` and :meth:`dig_guides`: per ``(type,
+        admitting holes)``, those and per child whether it has misplaced tubes of the type
+        (``gone``: per child the type whose last misplaced tube it moved home, or -1)."""
+        g = np.asarray(gone, dtype=np.int64)
+        return [(t, admit, g != t) for t, admit in types]
+
     def guides(
         self,
         occs: Sequence[bytes],

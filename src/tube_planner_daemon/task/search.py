@@ -38,13 +38,10 @@ from __future__ import annotations
 import heapq
 import random
 import time
-from typing import Any, Mapping
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Mapping
 
 from tube_common.errors import ProblemFormatError, TubeError
 from tube_common.problem import Problem
-from tube_planner_daemon.task.batch import BoardBatch, HolePatterns
 from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.dig import dig_out
 from tube_planner_daemon.task.fill import end_fill_problem, fill_shortfall
@@ -55,6 +52,9 @@ from tube_planner_daemon.task.result import TaskPlanResult, TaskStatus, capacity
 from tube_planner_daemon.task.state import (RackLayout, TaskMove, TaskState, _bits, accessible_mask,
                                            occupancy_and_right, pattern_masks)
 from tube_planner_daemon.task.weights import WeightMap
+
+if TYPE_CHECKING:
+    from tube_planner_daemon.task.batch import BoardBatch, HolePatterns
 
 __all__ = [
     "FAST_WEIGHT",
@@ -303,7 +303,7 @@ class _Expander:
         self.dig_dest = False  # digging guide also counts opening a destination hole per type
         self.fill_weight = 0  # guide: cost per must-fill goal hole that cannot be filled (0: off)
         self._fill_cache: dict[tuple[int, tuple[tuple[int, int], ...]], int] = {}
-        self._batch = BoardBatch(self.lay)
+        self._board_batch: BoardBatch | None = None  # batch.py (and numpy) loaded when first needed
         self.pattern_masks: dict[int, tuple[int, ...]] = {
             i: pattern_masks(self.lay, i) for i, hole in enumerate(self.lay.holes) if hole is not None
         }
@@ -482,10 +482,17 @@ class _Expander:
         occs = [e[5].to_bytes(nb, "little") for e in pending]
         miss = [e[6].to_bytes(nb, "little") for e in pending]
         # per child, the type whose last misplaced tube it moved home (-1: none)
-        gone = np.fromiter((e[7] if e[10] and not mis_t.get(e[7], 0) & ~e[8] else -1 for e in pending),
-                           dtype=np.int64, count=len(pending))
-        types = [(t, self.admit[t] & self.real, gone != t) for t in mis_t]
+        gone = [e[7] if e[10] and not mis_t.get(e[7], 0) & ~e[8] else -1 for e in pending]
+        types = self._batch.type_rows(gone, [(t, self.admit[t] & self.real) for t in mis_t])
         return occs, miss, types
+
+    @property
+    def _batch(self) -> BoardBatch:
+        if self._board_batch is None:
+            from tube_planner_daemon.task.batch import BoardBatch
+
+            self._board_batch = BoardBatch(self.lay)
+        return self._board_batch
 
     def shortfall(self, cells: bytes) -> int:
         """:func:`.fill.fill_shortfall` of the state ``cells``."""
