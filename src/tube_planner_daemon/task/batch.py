@@ -143,6 +143,8 @@ class BoardBatch:
                     low = mask & -mask
                     mask ^= low
                     matrix[column_of[low.bit_length() - 1], n_pat * h + p] = 1.0
+        holes.flags.writeable = False
+        matrix.flags.writeable = False
         return HolePatterns(holes, matrix, column_of)
 
     def bits(self, x: int, n: int, holes: np.ndarray) -> np.ndarray:
