@@ -13,7 +13,7 @@ from tube_planner_daemon.combined import CombinedPlanner
 from tube_planner_daemon.footprint import FootprintFilter, footprint_for, frozen_tubes
 from tube_planner_daemon.footprint_task import frozen_misplaced, plan_footprint_task
 from tube_planner_daemon.grasps import load_grasp_table
-from tube_planner_daemon.task import TaskStatus, WeightMap
+from tube_planner_daemon.task import TaskStatus, WeightMap, is_legal
 
 GOAL = "\n".join(["111.222.33"] * 5)
 # A red and a purple tube, each next to the other type, in the red region's corner: each of the
@@ -45,10 +45,13 @@ def _random_rows(rng: np.random.Generator, n: int) -> str:
     return "\n".join("".join(grid[r * 10:(r + 1) * 10]) for r in range(5))
 
 
-def _replay(state, filt, moves, records=None):
+def _replay(state, filt, moves, records=None, simple_filters=False):
+    """Replay ``moves`` checking each against the footprint, the records and (``simple_filters``)
+    the spec's six filters; the end state."""
     s = state
     for move in moves:
         i, j = s.layout.index(move.src), s.layout.index(move.dst)
+        assert not simple_filters or is_legal(s, move), move
         assert filt.move_ok(s.cells, i, j), move
         if records is not None:
             assert records.allows(s, move), move
@@ -158,7 +161,7 @@ def test_task_planner_with_a_footprint_weight_map_and_no_records_honours_the_foo
     # stage (the focused search with the simple filters) must consult that map even with no
     # records in it, or it plans moves the gripper cannot make.
     from tube_planner_daemon.footprint import FootprintWeightMap
-    from tube_planner_daemon.task import is_legal, plan_task
+    from tube_planner_daemon.task import plan_task
 
     rng = np.random.default_rng(seed)
     state = state_of({"main": (_random_rows(rng, n), GOAL)})
@@ -166,9 +169,6 @@ def test_task_planner_with_a_footprint_weight_map_and_no_records_honours_the_foo
     wm = FootprintWeightMap({"main": footprint})
     assert len(wm) == 0
     result = plan_task(state, weight_map=wm, timeout_s=10.0)
-    s = state
-    for move in result.moves:
-        assert is_legal(s, move) and filt.move_ok(s.cells, s.layout.index(move.src), s.layout.index(move.dst)), move
-        s = s.apply(move)
+    end = _replay(state, filt, result.moves, simple_filters=True)
     if result.solved:
-        assert s.is_solved()
+        assert end.is_solved()

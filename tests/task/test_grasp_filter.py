@@ -62,6 +62,8 @@ def test_simple_filter_allows_exactly_the_legal_moves(state):
                     assert filt.free_after(state.cells, t, s, d) == filt.free(bytes(c), t, state.cells[t])
     # the frozen tubes are frozen.py's
     assert set(frozen_tubes(filt, state.cells)) == set(_bits(frozen_mask(lay, state.occupancy)))
+    # ... and the table-driven peel (what the footprint filter uses) agrees
+    assert set(GraspFilter.frozen(filt, state.cells)) == set(frozen_tubes(filt, state.cells))
 
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])

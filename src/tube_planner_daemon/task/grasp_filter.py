@@ -140,6 +140,30 @@ class GraspFilter:
                 out |= 1 << d
         return out
 
+    def frozen(self, cells: bytes) -> list[int]:
+        """:func:`frozen_tubes` of ``cells``, peeled with the grasp tables."""
+        work = bytearray(cells)
+        live = [i for i, b in enumerate(cells) if b != _EMPTY and self.free(cells, i, b) == 0]
+        if not live:
+            return []
+        for i, b in enumerate(cells):
+            if b != _EMPTY and i not in live:
+                work[i] = _EMPTY
+        # the tubes that start free were taken out above; iterate for the rest
+        changed = True
+        while changed and live:
+            changed = False
+            frozen = bytes(work)
+            keep = []
+            for i in live:
+                if self.free(frozen, i, work[i]) != 0:
+                    work[i] = _EMPTY
+                    changed = True
+                else:
+                    keep.append(i)
+            live = keep
+        return live
+
     def blocking(self, i: int, k: int) -> tuple[tuple[int, Mapping[int, int]], ...]:
         """The neighbours that can block grasps of a type-byte ``k`` tube at ``i``: (padded index,
         {neighbour type byte: grasps it blocks})."""
@@ -261,7 +285,8 @@ def frozen_tubes(filt: GraspFilter, cells: bytes) -> list[int]:
     Starting from every tube, a tube that has a free grasp when only the remaining tubes stand
     is taken out (optimistically: it may leave); what is left when none can be taken out is
     frozen -- whatever the other tubes do, no tube of the set is ever picked first. Holes
-    the filter does not cover are not examined.
+    the filter does not cover are not examined. :meth:`GraspFilter.frozen` peels with the
+    grasp tables; :class:`SimpleFilter` peels occupancy bitboards (``frozen.frozen_mask``).
 
     Args:
         filt: the grasp filter of the layout.
@@ -270,27 +295,4 @@ def frozen_tubes(filt: GraspFilter, cells: bytes) -> list[int]:
     Returns:
         Padded indices of the frozen tubes (empty if none).
     """
-    fast = getattr(filt, "frozen", None)
-    if fast is not None:
-        return fast(cells)
-    work = bytearray(cells)
-    live = [i for i, b in enumerate(cells) if b != _EMPTY and filt.free(cells, i, b) == 0]
-    if not live:
-        return []
-    for i, b in enumerate(cells):
-        if b != _EMPTY and i not in live:
-            work[i] = _EMPTY
-    # the tubes that start free were taken out above; iterate for the rest
-    changed = True
-    while changed and live:
-        changed = False
-        frozen = bytes(work)
-        keep = []
-        for i in live:
-            if filt.free(frozen, i, work[i]) != 0:
-                work[i] = _EMPTY
-                changed = True
-            else:
-                keep.append(i)
-        live = keep
-    return live
+    return filt.frozen(cells)

@@ -469,9 +469,9 @@ class _Expander:
         tubes when digging for destinations too), written into their places in ``out``."""
         if self._hole_patterns is None:
             self._hole_patterns = self._batch.hole_patterns(self.pattern_masks)
-        occs, miss, types = self._batch_inputs(pending, mis_t)
-        guides = self._batch.dig_guides(occs, miss, [e[4] for e in pending],
-                                        types if self.dig_dest else [], self._hole_patterns)
+        # the destination terms only when digging for destinations too
+        occs, miss, types = self._batch_inputs(pending, mis_t if self.dig_dest else {})
+        guides = self._batch.dig_guides(occs, miss, [e[4] for e in pending], types, self._hole_patterns)
         for e, g in zip(pending, guides):
             out[e[0]] = (e[1], e[2], e[3], e[4], g)
 
@@ -481,6 +481,8 @@ class _Expander:
         nb = self._batch.nbytes
         occs = [e[5].to_bytes(nb, "little") for e in pending]
         miss = [e[6].to_bytes(nb, "little") for e in pending]
+        if not mis_t:
+            return occs, miss, []
         # per child, the type whose last misplaced tube it moved home (-1: none)
         gone = [e[7] if e[10] and not mis_t.get(e[7], 0) & ~e[8] else -1 for e in pending]
         types = self._batch.type_rows(gone, [(t, self.admit[t] & self.real) for t in mis_t])
