@@ -7,11 +7,16 @@ own neighbourhood) and that the weight map allows. ``g`` is the number of moves 
 
 Two modes:
 
-- ``optimal=True``: A* with ``f = g + h'``, ties to the smaller ``h`` (Text S3), then the
-  newest node; heapq open list, closed set, children generated lazily. ``h'`` is ``h``
-  plus one when no misplaced tube can reach a hole admitting it in one legal move (the
-  next move is then necessarily an extra one): admissible and consistent, so the first
-  plan found is the shortest; a spent budget is reported as ``timeout``.
+- ``optimal=True``: first the default mode below for a plan (half the budget), then
+  bounded planning as satisfiability (:mod:`.sat`, CaDiCaL): "a plan of at most T moves?"
+  for T from the admissible bound up; the first plan found is the shortest, and refuting
+  every T below the first plan proves that one shortest. With weight-map records (which
+  the SAT encoding does not hold), or when the default mode finds no plan: A* with
+  ``f = g + h'``, ties to the smaller ``h`` (Text S3), then the newest node; heapq open
+  list, closed set, children generated lazily. ``h'`` is ``h`` plus one when no misplaced
+  tube can reach a hole admitting it in one legal move (the next move is then necessarily
+  an extra one): admissible and consistent, so the first plan found is the shortest.
+  A spent budget is reported as ``timeout``.
 - default (fast): first (stage 0, :data:`_FOCUSED_SHARE` of the budget) the focused search of
   :mod:`.focused` with the simple filters as grasps (:class:`.grasp_filter.SimpleFilter`):
   greedy best-first over focused moves and dig-out sequences, which plans most racks in tens
@@ -87,9 +92,10 @@ def plan_task(
     Args:
         problem_or_state: a parsed problem, or a state (e.g. the present state, to re-plan).
         weight_map: recorded failures to avoid (a WeightMap or its plain dict).
-        optimal: prove the shortest plan (A* with an admissible heuristic) or report timeout.
+        optimal: prove the shortest plan (SAT, or A* with an admissible heuristic) or report timeout.
         timeout_s: wall-clock budget [s].
-        max_expanded: budget in expanded states (None: unlimited).
+        max_expanded: budget in expanded states, in the optimal mode also in SAT conflicts
+            (None: unlimited).
         weight: default mode only: weight of the guide in the complete best-first fallback,
             priority ``g + weight * guide`` (default :data:`FAST_WEIGHT`, at least 1).
 
@@ -121,8 +127,93 @@ def plan_task(
         # a proof without search (frozen.py): some tube can never move, or the rest cannot fit
         return _result(TaskStatus.INFEASIBLE, why, lb, t0)
     if optimal:
-        return _search(state, weight_map, w=1.0, optimal=True, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded)
+        if not weight_map.compiled(state).empty:
+            return _search(state, weight_map, w=1.0, optimal=True, t0=t0, timeout_s=timeout_s,
+                           max_expanded=max_expanded)
+        return _search_optimal(state, weight_map, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded)
     return _search_fast(state, weight_map, w=w, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded)
+
+
+def _search_optimal(
+    start: TaskState, wm: WeightMap, *, t0: float, timeout_s: float, max_expanded: int | None
+) -> TaskPlanResult:
+    """The ``optimal`` mode without weight-map records: the default mode's search for a first
+    plan (within :data:`_OPTIMAL_FAST_SHARE` of the budget), then :func:`_sat_shortest` with
+    no conflict limit proves the shortest plan; without a first plan, A* (:func:`_search`)
+    for the whole budget (it is complete, so it can prove infeasibility)."""
+    fast = _search_fast(start, wm, w=FAST_WEIGHT, t0=t0, timeout_s=_OPTIMAL_FAST_SHARE * timeout_s,
+                        max_expanded=max_expanded)
+    if fast.status is TaskStatus.INFEASIBLE or (fast.solved and fast.optimal):
+        return fast
+    if not fast.solved:
+        return _search(start, wm, w=1.0, optimal=True, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded)
+    lay = start.layout
+    pairs = [(lay.index(m.src), lay.index(m.dst)) for m in fast.moves]
+    exp = _Expander(start, wm)
+    bound = _admissible_bound(start, exp)
+    best, proved, conflicts, lower = _sat_shortest(start, exp, pairs, bound, deadline=t0 + timeout_s,
+                                                   max_conflicts=max_expanded)
+    elapsed = time.monotonic() - t0
+    if not proved:
+        what = f"{max_expanded} expanded states and SAT conflicts" if max_expanded is not None else f"{timeout_s:g} s"
+        return TaskPlanResult(
+            TaskStatus.TIMEOUT,
+            f"no plan within {what} proved shortest: the best plan found has {len(best)} moves and "
+            f"every plan has at least {lower} ({fast.expanded} states expanded, {conflicts} SAT conflicts)",
+            (), 0, fast.lower_bound, False, fast.expanded, elapsed,
+        )
+    return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, best), len(best), fast.lower_bound, True,
+                          fast.expanded, elapsed)
+
+
+def _admissible_bound(start: TaskState, exp: _Expander) -> int:
+    """Admissible bound on the moves of any plan from ``start``: the misplaced count, one more
+    when no misplaced tube can go home in one move, at least :func:`.bounds.plan_lower_bound`."""
+    lb = start.misplaced()
+    _, kids = exp.children(start.cells)
+    bound = lb if any(m1 < lb for _, _, _, m1, _ in kids) else lb + 1
+    return max(bound, plan_lower_bound(start))
+
+
+def _sat_shortest(
+    start: TaskState, exp: _Expander, pairs: list[tuple[int, int]], bound: int, *,
+    deadline: float, max_conflicts: int | None,
+) -> tuple[list[tuple[int, int]], bool, int, int]:
+    """Shorten a valid plan to the shortest one by SAT (:mod:`.sat`), or prove it shortest.
+
+    Asks "a plan of at most T moves?" for T = ``bound``, ``bound + 1``, ... up to one less
+    than the plan, on one solver; the first plan found is the shortest (every smaller T was
+    proved to have none), and if every T is refuted the given plan is. Stops at ``deadline``
+    or after ``max_conflicts`` solver conflicts (None: no limit). Without weight-map records
+    only (the encoding has the simple filters alone).
+
+    Returns:
+        (plan, proved shortest, conflicts spent, smallest plan length not refuted).
+    """
+    from tube_planner_daemon.task.sat import SatPlanner  # pysat is loaded only when needed
+
+    lower = bound
+    if len(pairs) <= bound:
+        return pairs, True, 0, len(pairs)
+    spent = 0
+    with SatPlanner(start, len(pairs) - 1) as sat:
+        for moves in range(bound, len(pairs)):
+            left = None if max_conflicts is None else max_conflicts - spent
+            if left is not None and left <= 0:
+                break
+            ans = sat.plan_within(moves, deadline=deadline, max_conflicts=left)
+            spent += ans.conflicts
+            if ans.pairs is not None:
+                found = list(ans.pairs)
+                if _valid_plan(start, exp, found):  # replayed against the filters, as every plan
+                    return found, True, spent, moves
+                break
+            if not ans.exhausted:
+                break
+            lower = moves + 1
+        else:
+            return pairs, True, spent, len(pairs)
+    return pairs, False, spent, lower
 
 
 def _search(
@@ -652,11 +743,7 @@ def _search_fast(
             time.monotonic() - t0,
         )
 
-    # admissible bound of the start: one more than lb when no misplaced tube can go home now
-    _, kids = exp.children(start.cells)
-    bound = lb if any(m1 < lb for _, _, _, m1, _ in kids) else lb + 1
-    # right tubes that every plan must move (bounds.py): a stronger admissible bound
-    bound = max(bound, plan_lower_bound(start))
+    bound = _admissible_bound(start, exp)
     # stage 0: the focused search (focused.py) with the simple filters, within a share of the budget
     # the weight map as the search consults it (records, and e.g. a gripper footprint: no records needed)
     focused = FocusedSearch(start, SimpleFilter(start.layout), weight_map=wm if exp.use_wm else None)
@@ -778,6 +865,7 @@ def _search_fast(
     return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, proved, counts["expanded"], elapsed)
 
 
+_OPTIMAL_FAST_SHARE = 0.5  #: optimal mode: share of the budget for the default mode's search for a first plan
 _FOCUSED_SHARE = 0.1  #: stage 0, the focused search, stops after this share of the time (and expansion) budget
 _FOCUSED_LATE_SHARE = 0.75  #: stage 2b: when the escapes fail, it resumes for this share of the time left
 
