@@ -205,9 +205,10 @@ def _sat_shortest(
             spent += ans.conflicts
             if ans.pairs is not None:
                 found = list(ans.pairs)
-                if _valid_plan(start, exp, found):  # replayed against the filters, as every plan
-                    return found, True, spent, moves
-                break
+                if not _valid_plan(start, exp, found):  # replayed against the filters, as every plan
+                    # the encoding disagrees with the filters: its refutations cannot be trusted either
+                    raise TubeError(f"SAT planner: internal error: its {moves}-move plan fails the filters")
+                return found, True, spent, moves
             if not ans.exhausted:
                 break
             lower = moves + 1
