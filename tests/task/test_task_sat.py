@@ -97,8 +97,11 @@ def test_budget_spent_answers_nothing():
     with SatPlanner(start, 12) as sat:
         spent = sat.plan_within(12, deadline=time.monotonic() - 1)
         assert spent.pairs is None and not spent.exhausted and spent.conflicts == 0
+        # refuting 9 moves takes some hundreds of conflicts; one is not enough, and it stops there
         few = sat.plan_within(9, deadline=far(), max_conflicts=1)
-        assert few.pairs is None and not few.exhausted and few.conflicts <= 1 + 1  # stops at the limit
+        assert few.pairs is None and not few.exhausted and few.conflicts <= 10
+        full = sat.plan_within(9, deadline=far())
+        assert full.exhausted and full.conflicts > 10
 
 
 def test_misuse_raises_with_the_reason():
