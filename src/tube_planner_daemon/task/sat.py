@@ -73,7 +73,6 @@ class SatPlanner:
         if horizon < 1:
             raise TubeError(f"SAT planner: horizon {horizon} must be at least 1")
         lay = start.layout
-        self.start = start
         self.horizon = horizon
         self.lower = start.misplaced()
         self._holes = [i for i, hole in enumerate(lay.holes) if hole is not None]
@@ -184,13 +183,14 @@ class SatPlanner:
             add([noop[t], dst_ok, not_fix])
             add([noop[t], -src_ok, dst_ok, brk])
             waste += [not_fix, brk]
-        self._slack_max = steps - self.lower
+        slack_max = steps - self.lower
         self._total: ITotalizer | None = None
         self._solver = Solver(name="cadical195", bootstrap_with=clauses)
-        if self._slack_max < 0:
+        if slack_max < 0:
             self._solver.add_clause([])  # fewer steps than misplaced tubes: no plan
-        elif self._slack_max < len(waste):
-            self._total = ITotalizer(lits=waste, ubound=self._slack_max + 1, top_id=self._n_vars)
+        else:
+            # rhs[j] is forced true once more than j waste literals are; -rhs[slack] caps them
+            self._total = ITotalizer(lits=waste, ubound=slack_max + 1, top_id=self._n_vars)
             self._n_vars = self._total.top_id
             for c in self._total.cnf.clauses:
                 self._solver.add_clause(c)
@@ -222,7 +222,7 @@ class SatPlanner:
         if slack < 0:
             return BoundedAnswer(None, True, 0)
         assumptions = [self._noop[moves]] if moves < self.horizon else []
-        if self._total is not None and slack < len(self._total.rhs):
+        if self._total is not None:  # slack <= horizon - lower < len(rhs)
             assumptions.append(-self._total.rhs[slack])
         spent = 0
         before = self._conflicts()

@@ -192,10 +192,9 @@ def _sat_shortest(
     """
     from tube_planner_daemon.task.sat import SatPlanner  # pysat is loaded only when needed
 
-    lower = bound
     if len(pairs) <= bound:
         return pairs, True, 0, len(pairs)
-    spent = 0
+    lower, spent = bound, 0
     with SatPlanner(start, len(pairs) - 1) as sat:
         for moves in range(bound, len(pairs)):
             left = None if max_conflicts is None else max_conflicts - spent
