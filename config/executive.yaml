@@ -23,3 +23,6 @@ execution:
   settle_tolerance_rad: 0.005   # a step is done when the feedback is this close to its last waypoint ...
   settle_timeout_s: 1.0         # ... within this time after the reference arrived
   step_timeout_factor: 2.0      # a step taking longer than this x its duration (+1 s) is aborted
+  release_above_seat_m: 0.02    # [m] a place-down that fails with the TCP at most this far above its
+                                # seat opens there (the tube is 27 mm into a 47 mm hole and slides down);
+                                # higher, the arm carries the tube back to its source hole

@@ -159,6 +159,9 @@ ProgressFn = Callable[[str, int, int, int, str], None]
 _PICK_STEPS = frozenset({"open", "approach", "descend_pick", "grip"})
 #: Steps during which a failure concerns the place (tube held or just released).
 _PLACE_STEPS = frozenset({"descend_place", "release"})
+#: Faults of a link or of the operator, not of the hole or the grasp: the planner's weight map
+#: learns nothing from them (a timeout on a loaded machine must not make a good grasp look bad).
+_NOT_RECORDED = frozenset({"cancelled", "egm_timeout", "egm_stale", "egm_session_lost", "gripper_heartbeat"})
 
 
 def goal_met(racks: Mapping[str, Grid], goals: Mapping[str, Grid]) -> bool:
@@ -394,7 +397,7 @@ class ArrangeJob:
                     outcome, failure = "dropped", "pair"
                 self._log.move(MoveRecord(job_id, n_moves, move.tube_type, move.from_hole, move.to_hole,
                                           move.arm.value, start, end, outcome, out.fault, out.cause))
-                if out.fault != "cancelled":
+                if out.fault not in _NOT_RECORDED:
                     self._planner.report_failure(obs, move, failure, out.cause)
                 self._progress("recover", k, len(reply.moves), n_replans, f"{out.fault}: {out.cause}")
                 ok, why = self._executor.recover()

@@ -7,12 +7,16 @@ tube it may hold:
 
 1. restart the controller's EGM session where it stopped (the controller's RWS restart; here
    ``/yumi_sim/restart_egm``), clear latched faults, and clear a gripper fault;
-2. if the arm still holds the tube: when it was at or in its target hole (``descend_place`` /
-   ``release``), open and rise; otherwise go back the way it came — reverse the executed joint
-   path to the grip pose in the source hole — open there and rise, so the tube stands where it
-   stood before the move;
-3. if it holds nothing but stopped in or near a rack (``descend_pick``, ``grip``, ``lift``),
-   rise back along its path;
+2. if the arm still holds the tube: when it is at its target hole with the tube's foot well
+   inside it (``release``, or ``descend_place`` with the TCP at most ``release_above_seat_m``
+   above the seat), open and rise; otherwise (lift, transit, high in the place-down) go back the
+   way it came — reverse the executed joint paths to the grip pose in the source hole — open
+   there and rise, so the tube stands where it stood before the move (a tube let go above a hole
+   would fall and lean);
+3. if it holds nothing but stopped in or near a rack (``descend_pick``, ``grip``, ``lift`` at
+   the source; ``descend_place``, ``release``, ``retreat`` at the target), rise along that
+   hole's straight line first (a joint move home from inside the rack would sweep the fingers
+   through the tubes);
 4. move every arm home.
 
 Only ``execute`` and ``recover`` move the robot, and never at the same time.
@@ -22,7 +26,8 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -30,9 +35,9 @@ from tube_common.errors import StateError, TubeError
 from tube_common.plan import Arm, GripperStep, JointPathStep, MovePlan
 from tube_exec.arrange import StepOutcome
 
-__all__ = ["CellExecutor", "build_executor", "reverse_path_to"]
+__all__ = ["CellExecutor", "OpenGripper", "RetreatPath", "build_executor", "plan_retreat", "reverse_path_to"]
 
-_IN_PLACE = frozenset({"descend_place", "release"})
+_AT_TARGET = frozenset({"descend_place", "release", "retreat"})
 _NEAR_RACK = frozenset({"descend_pick", "grip", "lift"})
 
 
@@ -70,12 +75,13 @@ class CellExecutor:
     """
 
     def __init__(self, ports: Mapping[Arm, int], home_rad: Mapping[Arm, Sequence[float]], exec_cfg: Any,
-                 grip_cfg: Any, host: str = "127.0.0.1") -> None:
+                 grip_cfg: Any, kinematics: Mapping[Arm, Any], host: str = "127.0.0.1") -> None:
         self._ports = dict(ports)
         self._host = host
         self._home = {arm: tuple(float(v) for v in q) for arm, q in home_rad.items()}
         self._exec_cfg = exec_cfg
         self._grip_cfg = grip_cfg
+        self._kinematics = dict(kinematics)
         self._lock = threading.Lock()
         self._last: tuple[MovePlan, Any] | None = None
         self.loop = None
@@ -260,47 +266,113 @@ class CellExecutor:
 
     def _retreat(self, move: MovePlan, out: Any) -> str:
         arm = move.arm
-        q_now = self.loop.snapshot(arm).feedback_q_rad
-        steps = list(move.steps)
-        names = [s.name for s in steps]
-        failed = out.failed_step or ""
-        idx = names.index(failed) if failed in names else len(steps) - 1
-        open_w = next((s.width_m for s in steps if isinstance(s, GripperStep) and s.command == "open"), 0.03)
-        holding = bool(self.mx.holding.get(arm))
-        if holding and failed in _IN_PLACE:
-            why = self._gripper(arm, open_w)
+        actions = plan_retreat(move, out.failed_step or "", bool(self.mx.holding.get(arm)),
+                               self.loop.snapshot(arm).feedback_q_rad, self._tcp_distance_m(arm),
+                               self._exec_cfg.execution.release_above_seat_m)
+        for act in actions:
+            if isinstance(act, OpenGripper):
+                why = self._gripper(arm, act.width_m)
+            else:
+                # From where the arm is (within the settle tolerance of the path's first point).
+                q_now = tuple(self.loop.snapshot(arm).feedback_q_rad)
+                why = self._path(arm, act.name, [q_now] + list(act.waypoints_rad[1:]))
             if why:
                 return why
-            down = next((s for s in steps if s.name == "descend_place" and isinstance(s, JointPathStep)), None)
-            return self._path(arm, "retreat", reverse_path_to(q_now, down.waypoints_rad)) if down else ""
-        if holding:
-            # Retrace every joint path since the grip, back to the grip pose in the source hole.
-            grip_i = next((i for i, s in enumerate(steps) if isinstance(s, GripperStep) and s.command == "grip"), None)
-            if grip_i is None or grip_i >= idx:
-                return self._gripper(arm, open_w)
-            back: list[tuple[float, ...]] = []
-            for i in range(idx, grip_i, -1):
-                s = steps[i]
-                if not isinstance(s, JointPathStep):
-                    continue
-                seg = reverse_path_to(q_now, s.waypoints_rad) if i == idx else [tuple(w) for w in reversed(s.waypoints_rad)]
-                back += seg if not back else seg[1:] if np.allclose(seg[0], back[-1], atol=1e-6) else seg
-            why = self._path(arm, "return_to_source", back)
-            if why:
-                return why
-            why = self._gripper(arm, open_w)
-            if why:
-                return why
-            down = next((s for s in steps if s.name == "descend_pick" and isinstance(s, JointPathStep)), None)
-            if down is None:
-                return ""
-            q_grip = self.loop.snapshot(arm).feedback_q_rad
-            return self._path(arm, "retreat", reverse_path_to(q_grip, down.waypoints_rad))
-        if failed in _NEAR_RACK:
-            down = next((s for s in steps if s.name == "descend_pick" and isinstance(s, JointPathStep)), None)
-            if down is not None:
-                return self._path(arm, "retreat", reverse_path_to(q_now, down.waypoints_rad))
         return ""
+
+    def _tcp_distance_m(self, arm: Arm) -> Callable[[Sequence[float], Sequence[float]], float]:
+        kin = self._kinematics[arm]
+
+        def dist(qa: Sequence[float], qb: Sequence[float]) -> float:
+            T = kin.fk_batch(np.asarray([qa, qb], dtype=float))
+            return float(np.linalg.norm(T[0, :3, 3] - T[1, :3, 3]))
+
+        return dist
+
+
+@dataclass(frozen=True)
+class RetreatPath:
+    """Move along ``waypoints_rad`` (joint values [rad]; the first is where the arm stands)."""
+
+    name: str
+    waypoints_rad: tuple[tuple[float, ...], ...]
+
+
+@dataclass(frozen=True)
+class OpenGripper:
+    """Open the fingers to ``width_m`` [m] (lets go of a held tube)."""
+
+    width_m: float
+
+
+def plan_retreat(
+    move: MovePlan,
+    failed_step: str,
+    holding: bool,
+    q_now_rad: Sequence[float],
+    tcp_distance_m: Callable[[Sequence[float], Sequence[float]], float],
+    release_above_seat_m: float,
+) -> tuple[RetreatPath | OpenGripper, ...]:
+    """How an arm that stopped in ``failed_step`` of ``move`` gets clear, without losing its tube.
+
+    Pure (the caller executes the actions in order, then sends the arm home):
+
+    - holding, stopped in ``release``, or in ``descend_place`` with the TCP at most
+      ``release_above_seat_m`` [m] above the seat (the tube's foot well inside its hole): open
+      there and rise along the place-down line;
+    - holding anywhere else after the grip (lift, transit, high in the place-down): retrace every
+      joint path since the grip back to the grip pose in the source hole, open, rise;
+    - empty-handed at the target (``descend_place``, ``release``, ``retreat``): rise along the
+      place-down line to its top; at the source (``descend_pick``, ``grip``, ``lift``): along the
+      pick-up line;
+    - empty-handed in free space (``open``, ``approach``, ``transit``): nothing.
+
+    Args:
+        q_now_rad: the arm's joints where it stopped [rad].
+        tcp_distance_m: distance [m] between the TCP positions of two joint configurations.
+    """
+    steps = list(move.steps)
+    names = [s.name for s in steps]
+    idx = names.index(failed_step) if failed_step in names else len(steps) - 1
+    open_w = next((s.width_m for s in steps if isinstance(s, GripperStep) and s.command == "open"), 0.03)
+    path_of = {s.name: s.waypoints_rad for s in steps if isinstance(s, JointPathStep)}
+    down_place, down_pick = path_of.get("descend_place"), path_of.get("descend_pick")
+
+    def rise(name: str, line) -> tuple[RetreatPath, ...]:
+        back = reverse_path_to(q_now_rad, line) if line else []
+        return (RetreatPath(name, tuple(back)),) if len(back) > 1 else ()
+
+    if holding:
+        at_seat = failed_step == "release" or (
+            failed_step == "descend_place" and down_place is not None
+            and tcp_distance_m(q_now_rad, down_place[-1]) <= release_above_seat_m)
+        if at_seat:
+            return (OpenGripper(open_w),) + rise("retreat", down_place)
+        grip_i = next((i for i, s in enumerate(steps) if isinstance(s, GripperStep) and s.command == "grip"), None)
+        if grip_i is None or grip_i >= idx:
+            return (OpenGripper(open_w),)
+        back: list[tuple[float, ...]] = []
+        for i in range(idx, grip_i, -1):
+            s = steps[i]
+            if not isinstance(s, JointPathStep):
+                continue
+            seg = reverse_path_to(q_now_rad, s.waypoints_rad) if i == idx else [tuple(w) for w in reversed(s.waypoints_rad)]
+            back += seg if not back else seg[1:] if np.allclose(seg[0], back[-1], atol=1e-6) else seg
+        out: list[RetreatPath | OpenGripper] = []
+        if len(back) > 1:
+            out.append(RetreatPath("return_to_source", tuple(back)))
+        out.append(OpenGripper(open_w))
+        if down_pick is not None:
+            q_grip = back[-1] if back else q_now_rad
+            up = reverse_path_to(q_grip, down_pick)
+            if len(up) > 1:
+                out.append(RetreatPath("retreat", tuple(up)))
+        return tuple(out)
+    if failed_step in _AT_TARGET:
+        return rise("retreat", down_place)
+    if failed_step in _NEAR_RACK:
+        return rise("retreat", down_pick)
+    return ()
 
 
 def build_executor() -> CellExecutor:
@@ -311,9 +383,11 @@ def build_executor() -> CellExecutor:
     """
     from tube_exec.exec_config import load_egm_config, load_executive_config
     from tube_exec.gripper.config import load_gripper_config
+    from tube_planner_daemon.kinematics import load_arm_kinematics
     from yumi_sim.robot_config import load_robot_config
 
     egm = load_egm_config()
     robot = load_robot_config()
+    kinematics = {arm: load_arm_kinematics(robot.urdf_path, arm) for arm in Arm}
     return CellExecutor(egm.sensor_ports, robot.home_rad, load_executive_config(), load_gripper_config(),
-                        host=egm.sensor_host)
+                        kinematics, host=egm.sensor_host)

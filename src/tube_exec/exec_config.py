@@ -146,6 +146,7 @@ class ExecutionConfig:
     settle_tolerance_rad: float
     settle_timeout_s: float
     step_timeout_factor: float
+    release_above_seat_m: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -193,6 +194,7 @@ def parse_executive_config(raw: Any, where: str = "executive") -> ExecutiveConfi
         settle_tolerance_rad=require_number(e, "settle_tolerance_rad", ew, minimum=1e-5),
         settle_timeout_s=require_number(e, "settle_timeout_s", ew, minimum=0.0),
         step_timeout_factor=require_number(e, "step_timeout_factor", ew, minimum=1.0),
+        release_above_seat_m=require_number(e, "release_above_seat_m", ew, minimum=0.0, maximum=0.1),
     )
     return ExecutiveConfig(timing, loop, faults, execution)
 

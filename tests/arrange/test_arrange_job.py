@@ -64,6 +64,8 @@ class Cell:
         if fault == "overload_place":  # the tube is released above its target and falls in
             self.racks = apply_move(self.racks, move)
             return StepOutcome(False, "motor_supervision", "joint 3 overload", "descend_place")
+        if fault == "egm_timeout_transit":  # recovery carries the tube back to its source hole
+            return StepOutcome(False, "egm_timeout", "no EgmRobot for 140 ms (timeout 100 ms)", "transit")
         if fault == "slip_lift":  # slips while pulled out: it falls back into its own hole
             return StepOutcome(False, "object_lost", "fingers closed fully", "lift")
         if fault == "drop_table":
@@ -138,6 +140,15 @@ def test_recovers_from_a_fault_by_looking_again_and_replanning(tmp_path, fault, 
     assert planner.reports[0][0] == failure and cell.recovered == 1
     log = [r for r in read_log(tmp_path / "log.jsonl") if r["record"] == "move"]
     assert log[0]["fault"] == expected_fault and log[0]["outcome"] != "placed"
+
+
+def test_a_link_fault_is_recovered_but_not_held_against_the_hole(tmp_path):
+    cell = Cell({"main": START}, faults={0: "egm_timeout_transit"})
+    planner = TaskOnlyPlanner()
+    report = job(cell, planner, tmp_path).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    assert report.faults == ("egm_timeout",) and report.n_replans == 1 and cell.recovered == 1
+    assert planner.reports == []  # the weight map learns nothing from a timeout
 
 
 def test_a_single_wrong_detection_is_outvoted(tmp_path):

@@ -95,6 +95,9 @@ def test_action_cancel_stops_safely_and_loses_no_tube(cell):
         ("overload", 1, "{delay_s: 1.5}", "motor_supervision"),   # the seed's motor supervision error
         ("slip", 0, "", "object_lost"),                          # the tube slips while pulled out
         ("egm_timeout", 1, "", None),                            # the controller stops hearing us
+        # ... high in the first place-down (5.25-5.5 s into it here): the tube goes back to its
+        # source; let go there it fell and leaned across two holes (CI, 2026-12-13)
+        ("egm_timeout", 0, "{delay_s: 5.4}", None),
         ("can_silence", 1, "", "gripper_heartbeat"),              # the gripper bus falls silent
         ("egm_loss", 0, "{n: 5}", None),                         # a few datagrams lost: hold, resume
         ("rack_shift", 1, "", None),                             # a person pushes the rack

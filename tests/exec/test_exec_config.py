@@ -44,6 +44,7 @@ def test_bad_egm_values_name_their_key(path, value, key):
         (("loop", "structure"), "fork", "executive.loop.structure"),
         (("timing", "acceleration_scale"), 1.5, "executive.timing.acceleration_scale"),
         (("faults", "stale_reads"), 0, "executive.faults.stale_reads"),
+        (("execution", "release_above_seat_m"), 0.5, "executive.execution.release_above_seat_m"),
     ],
 )
 def test_bad_executive_values_name_their_key(path, value, key):
