@@ -162,6 +162,20 @@ _PLACE_STEPS = frozenset({"descend_place", "release"})
 #: Faults of a link or of the operator, not of the hole or the grasp: the planner's weight map
 #: learns nothing from them (a timeout on a loaded machine must not make a good grasp look bad).
 _NOT_RECORDED = frozenset({"cancelled", "egm_timeout", "egm_stale", "egm_session_lost", "gripper_heartbeat"})
+#: Steps in free space, away from every hole: only a collision there says something about the move.
+_FREE_SPACE_STEPS = frozenset({"open", "approach"})
+
+
+def held_against_the_move(fault: str | None, failed_step: str | None) -> bool:
+    """Whether a failed move is reported to the planner's weight map.
+
+    Not for a link fault or a cancel, and not for a fault in free space (``open``,
+    ``approach``) other than a collision: a tracking error far from the rack is no reason to
+    avoid picking that tube from that neighbourhood (the plan would grow around it).
+    """
+    if fault in _NOT_RECORDED:
+        return False
+    return failed_step not in _FREE_SPACE_STEPS or fault == "motor_supervision"
 
 
 def goal_met(racks: Mapping[str, Grid], goals: Mapping[str, Grid]) -> bool:
@@ -397,7 +411,7 @@ class ArrangeJob:
                     outcome, failure = "dropped", "pair"
                 self._log.move(MoveRecord(job_id, n_moves, move.tube_type, move.from_hole, move.to_hole,
                                           move.arm.value, start, end, outcome, out.fault, out.cause))
-                if out.fault not in _NOT_RECORDED:
+                if held_against_the_move(out.fault, out.failed_step):
                     self._planner.report_failure(obs, move, failure, out.cause)
                 self._progress("recover", k, len(reply.moves), n_replans, f"{out.fault}: {out.cause}")
                 ok, why = self._executor.recover()

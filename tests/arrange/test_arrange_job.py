@@ -64,6 +64,10 @@ class Cell:
         if fault == "overload_place":  # the tube is released above its target and falls in
             self.racks = apply_move(self.racks, move)
             return StepOutcome(False, "motor_supervision", "joint 3 overload", "descend_place")
+        if fault == "tracking_approach":  # far from the rack: the tube was never touched
+            return StepOutcome(False, "tracking_error", "feedback 0.051 rad from the reference", "approach")
+        if fault == "overload_approach":  # the arm hit something on its way to the pick
+            return StepOutcome(False, "motor_supervision", "joint 2 overload", "approach")
         if fault == "egm_timeout_transit":  # recovery carries the tube back to its source hole
             return StepOutcome(False, "egm_timeout", "no EgmRobot for 140 ms (timeout 100 ms)", "transit")
         if fault == "slip_lift":  # slips while pulled out: it falls back into its own hole
@@ -149,6 +153,16 @@ def test_a_link_fault_is_recovered_but_not_held_against_the_hole(tmp_path):
     assert report.success, report.message
     assert report.faults == ("egm_timeout",) and report.n_replans == 1 and cell.recovered == 1
     assert planner.reports == []  # the weight map learns nothing from a timeout
+
+
+@pytest.mark.parametrize("fault, name, reported", [("tracking_approach", "tracking_error", []),
+                                                   ("overload_approach", "motor_supervision", ["pick"])])
+def test_a_fault_in_free_space_is_held_against_the_pick_only_if_the_arm_hit_something(tmp_path, fault, name, reported):
+    cell = Cell({"main": START}, faults={0: fault})
+    planner = TaskOnlyPlanner()
+    report = job(cell, planner, tmp_path).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    assert report.faults == (name,) and [f for f, _ in planner.reports] == reported
 
 
 def test_a_single_wrong_detection_is_outvoted(tmp_path):
