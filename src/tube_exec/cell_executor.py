@@ -7,15 +7,14 @@ tube it may hold:
 
 1. restart the controller's EGM session where it stopped (the controller's RWS restart; here
    ``/yumi_sim/restart_egm``), clear latched faults, and clear a gripper fault;
-2. if the arm still holds the tube: when it is at its target hole with the tube's foot well
-   inside it (``release``, or ``descend_place`` with the TCP at most ``release_above_seat_m``
-   above the seat), open and rise; otherwise (lift, transit, high in the place-down) go back the
-   way it came — reverse the executed joint paths to the grip pose in the source hole — open
-   there and rise, so the tube stands where it stood before the move (a tube let go above a hole
-   would fall and lean);
-3. if it holds nothing but stopped in or near a rack (``descend_pick``, ``grip``, ``lift`` at
-   the source; ``descend_place``, ``release``, ``retreat`` at the target), rise along that
-   hole's straight line first (a joint move home from inside the rack would sweep the fingers
+2. if the arm still holds the tube: when the TCP is on the target hole's place-down line with
+   the tube's foot well inside the hole (at most ``release_above_seat_m`` above the seat), open
+   and rise; otherwise (lift, transit, high in the place-down) go back the way it came —
+   reverse the executed joint paths to the grip pose in the source hole — open there and rise,
+   so the tube stands where it stood before the move (a tube let go above a hole would fall
+   and lean);
+3. if it holds nothing but its TCP is on a hole's straight line (pick-up or place-down),
+   rise along that line first (a joint move home from inside the rack would sweep the fingers
    through the tubes);
 4. move every arm home.
 
@@ -37,8 +36,6 @@ from tube_exec.arrange import StepOutcome
 
 __all__ = ["CellExecutor", "OpenGripper", "RetreatPath", "build_executor", "plan_retreat", "reverse_path_to"]
 
-_AT_TARGET = frozenset({"descend_place", "release", "retreat"})
-_NEAR_RACK = frozenset({"descend_pick", "grip", "lift"})
 
 
 def reverse_path_to(q_now: Sequence[float], waypoints: Sequence[Sequence[float]]) -> list[tuple[float, ...]]:
@@ -267,7 +264,7 @@ class CellExecutor:
     def _retreat(self, move: MovePlan, out: Any) -> str:
         arm = move.arm
         actions = plan_retreat(move, out.failed_step or "", bool(self.mx.holding.get(arm)),
-                               self.loop.snapshot(arm).feedback_q_rad, self._tcp_distance_m(arm),
+                               self.loop.snapshot(arm).feedback_q_rad, self._tcp_position_m(arm),
                                self._exec_cfg.execution.release_above_seat_m)
         for act in actions:
             if isinstance(act, OpenGripper):
@@ -280,14 +277,9 @@ class CellExecutor:
                 return why
         return ""
 
-    def _tcp_distance_m(self, arm: Arm) -> Callable[[Sequence[float], Sequence[float]], float]:
+    def _tcp_position_m(self, arm: Arm) -> Callable[[Sequence[float]], np.ndarray]:
         kin = self._kinematics[arm]
-
-        def dist(qa: Sequence[float], qb: Sequence[float]) -> float:
-            T = kin.fk_batch(np.asarray([qa, qb], dtype=float))
-            return float(np.linalg.norm(T[0, :3, 3] - T[1, :3, 3]))
-
-        return dist
+        return lambda q: kin.fk_batch(np.asarray([q], dtype=float))[0, :3, 3]
 
 
 @dataclass(frozen=True)
@@ -310,26 +302,30 @@ def plan_retreat(
     failed_step: str,
     holding: bool,
     q_now_rad: Sequence[float],
-    tcp_distance_m: Callable[[Sequence[float], Sequence[float]], float],
+    tcp_position_m: Callable[[Sequence[float]], np.ndarray],
     release_above_seat_m: float,
+    on_line_m: float = 0.006,
 ) -> tuple[RetreatPath | OpenGripper, ...]:
-    """How an arm that stopped in ``failed_step`` of ``move`` gets clear, without losing its tube.
+    """How an arm that stopped during ``move`` gets clear, without losing its tube.
 
-    Pure (the caller executes the actions in order, then sends the arm home):
+    Pure (the caller executes the actions in order, then sends the arm home). The decision
+    rests on where the TCP is and whether the arm holds the tube; ``failed_step`` only bounds
+    the path it came along since the grip. So a second attempt, after the first was cut short
+    midway, goes on from where that one stopped.
 
-    - holding, stopped in ``release``, or in ``descend_place`` with the TCP at most
-      ``release_above_seat_m`` [m] above the seat (the tube's foot well inside its hole): open
-      there and rise along the place-down line;
-    - holding anywhere else after the grip (lift, transit, high in the place-down): retrace every
-      joint path since the grip back to the grip pose in the source hole, open, rise;
-    - empty-handed at the target (``descend_place``, ``release``, ``retreat``): rise along the
-      place-down line to its top; at the source (``descend_pick``, ``grip``, ``lift``): along the
-      pick-up line;
-    - empty-handed in free space (``open``, ``approach``, ``transit``): nothing.
+    - Holding, on the place-down line with the TCP at most ``release_above_seat_m`` [m] above
+      the seat (the tube's foot well inside its hole): open there and rise along that line.
+    - Holding anywhere else (lift, transit, high in the place-down): retrace the joint paths
+      since the grip back to the grip pose in the source hole, open, rise along the pick-up line.
+    - Empty-handed on the place-down line (``descend_place``, ``release``, ``retreat``) or the
+      pick-up line (``descend_pick``, ``grip``, ``lift``): rise along it to its top.
+    - Empty-handed anywhere else (free space): nothing.
 
     Args:
         q_now_rad: the arm's joints where it stopped [rad].
-        tcp_distance_m: distance [m] between the TCP positions of two joint configurations.
+        tcp_position_m: the TCP's position (3,) [m] for a joint configuration.
+        on_line_m: how near [m] the straight line of a hole the TCP must be to be on it (well
+            under the hole pitch, so that neighbouring holes are never confused).
     """
     steps = list(move.steps)
     names = [s.name for s in steps]
@@ -337,41 +333,47 @@ def plan_retreat(
     open_w = next((s.width_m for s in steps if isinstance(s, GripperStep) and s.command == "open"), 0.03)
     path_of = {s.name: s.waypoints_rad for s in steps if isinstance(s, JointPathStep)}
     down_place, down_pick = path_of.get("descend_place"), path_of.get("descend_pick")
+    p_now = np.asarray(tcp_position_m(q_now_rad), dtype=float)
 
-    def rise(name: str, line) -> tuple[RetreatPath, ...]:
-        back = reverse_path_to(q_now_rad, line) if line else []
-        return (RetreatPath(name, tuple(back)),) if len(back) > 1 else ()
+    def off(line) -> float:
+        """The TCP's distance [m] from the straight segment of ``line`` (inf without one)."""
+        if line is None:
+            return float("inf")
+        a, b = (np.asarray(tcp_position_m(line[k]), dtype=float) for k in (0, -1))
+        ab = b - a
+        t = float(np.clip(np.dot(p_now - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+        return float(np.linalg.norm(a + t * ab - p_now))
 
+    def rise(line, q) -> tuple[RetreatPath, ...]:
+        up = reverse_path_to(q, line) if line else []
+        return (RetreatPath("retreat", tuple(up)),) if len(up) > 1 else ()
+
+    on_place, on_pick = off(down_place) <= on_line_m, off(down_pick) <= on_line_m
+    if on_place and on_pick:  # both lines within reach: the nearer one
+        on_place = off(down_place) <= off(down_pick)
+        on_pick = not on_place
     if holding:
-        at_seat = failed_step == "release" or (
-            failed_step == "descend_place" and down_place is not None
-            and tcp_distance_m(q_now_rad, down_place[-1]) <= release_above_seat_m)
-        if at_seat:
-            return (OpenGripper(open_w),) + rise("retreat", down_place)
+        seat_m = float(np.linalg.norm(p_now - np.asarray(tcp_position_m(down_place[-1])))) if on_place else np.inf
+        if seat_m <= release_above_seat_m:
+            return (OpenGripper(open_w),) + rise(down_place, q_now_rad)
         grip_i = next((i for i, s in enumerate(steps) if isinstance(s, GripperStep) and s.command == "grip"), None)
         if grip_i is None or grip_i >= idx:
-            return (OpenGripper(open_w),)
-        back: list[tuple[float, ...]] = []
-        for i in range(idx, grip_i, -1):
-            s = steps[i]
-            if not isinstance(s, JointPathStep):
-                continue
-            seg = reverse_path_to(q_now_rad, s.waypoints_rad) if i == idx else [tuple(w) for w in reversed(s.waypoints_rad)]
-            back += seg if not back else seg[1:] if np.allclose(seg[0], back[-1], atol=1e-6) else seg
+            return (OpenGripper(open_w),) + (rise(down_pick, q_now_rad) if on_pick else ())
+        forward: list[tuple[float, ...]] = []
+        for s in steps[grip_i + 1 : idx + 1]:
+            if isinstance(s, JointPathStep):
+                wps = [tuple(w) for w in s.waypoints_rad]
+                forward += wps[1:] if forward and np.allclose(wps[0], forward[-1], atol=1e-6) else wps
+        back = reverse_path_to(q_now_rad, forward) if len(forward) > 1 else [tuple(q_now_rad)]
         out: list[RetreatPath | OpenGripper] = []
         if len(back) > 1:
             out.append(RetreatPath("return_to_source", tuple(back)))
         out.append(OpenGripper(open_w))
-        if down_pick is not None:
-            q_grip = back[-1] if back else q_now_rad
-            up = reverse_path_to(q_grip, down_pick)
-            if len(up) > 1:
-                out.append(RetreatPath("retreat", tuple(up)))
-        return tuple(out)
-    if failed_step in _AT_TARGET:
-        return rise("retreat", down_place)
-    if failed_step in _NEAR_RACK:
-        return rise("retreat", down_pick)
+        return tuple(out) + rise(down_pick, back[-1])
+    if on_place:
+        return rise(down_place, q_now_rad)
+    if on_pick:
+        return rise(down_pick, q_now_rad)
     return ()
 
 

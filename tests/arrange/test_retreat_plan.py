@@ -1,7 +1,7 @@
 """How an arm that stopped mid-move gets clear without losing its tube (``plan_retreat``).
 
 A synthetic move in a joint space whose first two coordinates are the TCP's x and height [m]
-(the TCP distance is their Euclidean distance): the source hole at x = 0, the target at x = 0.3,
+(the TCP is at (x, 0, height)): the source hole at x = 0, the target at x = 0.3,
 both seats at height 0, the tops of the straight pick-up / place-down lines 0.10 m higher.
 """
 
@@ -50,8 +50,12 @@ def dist(a, b) -> float:
     return float(np.linalg.norm(np.asarray(a)[:2] - np.asarray(b)[:2]))
 
 
-def plan(step: str, holding: bool, at):
-    return plan_retreat(MOVE, step, holding, at, dist, RELEASE_M)
+def tcp(q_):
+    return np.array([q_[0], 0.0, q_[1]])
+
+
+def plan(step: str, holding: bool, at, move=MOVE):
+    return plan_retreat(move, step, holding, at, tcp, RELEASE_M)
 
 
 def where_opened(actions, q_now):
@@ -151,3 +155,36 @@ def test_a_held_tube_is_let_go_only_deep_in_a_hole_and_the_arm_ends_clear(k, seg
     in_free_space = name in ("approach", "transit") and not holding
     assert (dist(end, SRC_TOP) < 1e-9 or dist(end, DST_TOP) < 1e-9 or end[1] >= 0.10 - 1e-9
             or (in_free_space and end == at)), (name, holding, at[:2], end[:2])
+
+
+def test_a_second_attempt_goes_on_from_where_the_first_stopped():
+    """The first retreat was cut short in the transit, on the way back: no return to the target."""
+    at = q(0.075, 0.15)  # between the transit's first two waypoints
+    acts = plan("descend_place", True, at)
+    back = acts[0]
+    assert back.name == "return_to_source" and back.waypoints_rad[0] == at
+    assert all(w[0] < 0.3 for w in back.waypoints_rad) and dist(back.waypoints_rad[1], SRC_TOP) < 1e-9
+    # ... and once the tube stands in its source hole again, the arm rises along the pick-up line
+    acts = plan("descend_place", False, SRC_SEAT)
+    assert [a.name for a in acts] == ["retreat"] and dist(acts[0].waypoints_rad[-1], SRC_TOP) < 1e-9
+
+
+def _move_to(x_dst: float) -> MovePlan:
+    steps = tuple(
+        JointPathStep(s.name, s.arm, tuple(q(x_dst if abs(w[0] - 0.3) < 1e-9 else w[0], w[1]) for w in s.waypoints_rad),
+                      s.linear)
+        if isinstance(s, JointPathStep) else s
+        for s in STEPS)
+    return MovePlan("2", HoleRef("main", 1, 3), HoleRef("main", 1, 4), ARM, None, steps)
+
+
+def test_neighbouring_holes_are_not_confused():
+    """Source and target 19 mm apart: at the source the arm rises along the source's line."""
+    adj = _move_to(0.019)
+    acts = plan("lift", True, q(0.0, 0.01), adj)
+    opened, end = where_opened(acts, q(0.0, 0.01))
+    assert dist(opened[0], SRC_SEAT) < 1e-9 and dist(end, SRC_TOP) < 1e-9
+    acts = plan("descend_place", False, SRC_SEAT, adj)
+    assert all(w[0] == 0.0 for w in acts[0].waypoints_rad)
+    acts = plan("retreat", False, q(0.019, 0.004), adj)
+    assert all(w[0] == 0.019 for w in acts[0].waypoints_rad) and acts[0].waypoints_rad[-1][1] == 0.10
