@@ -35,6 +35,8 @@ __all__ = [
     "ArrangeJob",
     "goal_met",
     "apply_move",
+    "held_against_the_move",
+    "move_outcome",
 ]
 
 Grid = tuple[str, ...]
@@ -164,6 +166,22 @@ _PLACE_STEPS = frozenset({"descend_place", "release"})
 _NOT_RECORDED = frozenset({"cancelled", "egm_timeout", "egm_stale", "egm_session_lost", "gripper_heartbeat"})
 #: Steps in free space, away from every hole: only a collision there says something about the move.
 _FREE_SPACE_STEPS = frozenset({"open", "approach"})
+
+
+def move_outcome(fault: str | None, failed_step: str | None) -> tuple[str, str]:
+    """The tube log's outcome of a failed move, and the failure kind for the weight map.
+
+    Before the grip the tube stands in its source hole (``failed_before_pick``, a pick
+    failure); from the lift to the release it is in the fingers (``failed_holding``: recovery
+    puts it into its target or back into its source), unless it slipped out (``object_lost``:
+    ``dropped``); a fault in the ``retreat`` comes after the release (``placed``).
+    """
+    if failed_step in _PICK_STEPS:
+        return "failed_before_pick", "pick"
+    if failed_step == "retreat" and fault != "object_lost":
+        return "placed", "pair"
+    failure = "place" if failed_step in _PLACE_STEPS else "pair"
+    return ("dropped" if fault == "object_lost" else "failed_holding"), failure
 
 
 def held_against_the_move(fault: str | None, failed_step: str | None) -> bool:
@@ -403,14 +421,12 @@ class ArrangeJob:
                     continue
                 # A fault: the executor has already stopped safely.
                 faults.append(out.fault or "unknown_fault")
-                if out.failed_step in _PICK_STEPS:
-                    outcome, failure = "failed_before_pick", "pick"
-                elif out.failed_step in _PLACE_STEPS:
-                    outcome, failure = "failed_holding", "place"
-                else:
-                    outcome, failure = "dropped", "pair"
+                outcome, failure = move_outcome(out.fault, out.failed_step)
                 self._log.move(MoveRecord(job_id, n_moves, move.tube_type, move.from_hole, move.to_hole,
                                           move.arm.value, start, end, outcome, out.fault, out.cause))
+                if outcome == "placed":  # released in its target; the arm failed rising from it
+                    n_moves += 1
+                    expected = apply_move(expected, move)
                 if held_against_the_move(out.fault, out.failed_step):
                     self._planner.report_failure(obs, move, failure, out.cause)
                 self._progress("recover", k, len(reply.moves), n_replans, f"{out.fault}: {out.cause}")

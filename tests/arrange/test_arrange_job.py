@@ -21,6 +21,7 @@ from tube_exec.arrange import (
     StepOutcome,
     apply_move,
     goal_met,
+    move_outcome,
 )
 from tube_exec.tube_log import TubeLog, read_log
 from tube_planner_daemon.task import TaskState, WeightMap, plan_task
@@ -64,6 +65,9 @@ class Cell:
         if fault == "overload_place":  # the tube is released above its target and falls in
             self.racks = apply_move(self.racks, move)
             return StepOutcome(False, "motor_supervision", "joint 3 overload", "descend_place")
+        if fault == "overload_retreat":  # released in its target; the arm hits something rising
+            self.racks = apply_move(self.racks, move)
+            return StepOutcome(False, "motor_supervision", "joint 4 overload", "retreat")
         if fault == "tracking_approach":  # far from the rack: the tube was never touched
             return StepOutcome(False, "tracking_error", "feedback 0.051 rad from the reference", "approach")
         if fault == "overload_approach":  # the arm hit something on its way to the pick
@@ -163,6 +167,28 @@ def test_a_fault_in_free_space_is_held_against_the_pick_only_if_the_arm_hit_some
     report = job(cell, planner, tmp_path).run(ArrangeRequest(GOAL))
     assert report.success, report.message
     assert report.faults == (name,) and [f for f, _ in planner.reports] == reported
+
+
+@pytest.mark.parametrize("fault, step, outcome, failure", [
+    ("tracking_error", "approach", "failed_before_pick", "pick"),
+    ("object_lost", "grip", "failed_before_pick", "pick"),
+    ("object_lost", "lift", "dropped", "pair"),
+    ("tracking_error", "transit", "failed_holding", "pair"),
+    ("motor_supervision", "descend_place", "failed_holding", "place"),
+    ("gripper_heartbeat", "release", "failed_holding", "place"),
+    ("tracking_error", "retreat", "placed", "pair"),
+])
+def test_the_log_says_where_the_tube_was_when_a_move_failed(fault, step, outcome, failure):
+    assert move_outcome(fault, step) == (outcome, failure)
+
+
+def test_a_tube_released_before_the_fault_counts_as_moved(tmp_path):
+    cell = Cell({"main": START}, faults={0: "overload_retreat"})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    moves = [r for r in read_log(tmp_path / "log.jsonl") if r["record"] == "move"]
+    assert moves[0]["outcome"] == "placed" and moves[0]["fault"] == "motor_supervision"
+    assert report.n_moves == len(moves) == sum(m["outcome"] == "placed" for m in moves)
 
 
 def test_a_single_wrong_detection_is_outvoted(tmp_path):
