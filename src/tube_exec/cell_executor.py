@@ -38,6 +38,13 @@ __all__ = ["CellExecutor", "OpenGripper", "RetreatPath", "build_executor", "plan
 
 
 
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Distance from point ``p`` to the segment ``a``-``b`` (any dimension, same units)."""
+    ab = b - a
+    t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(a + t * ab - p))
+
+
 def reverse_path_to(q_now: Sequence[float], waypoints: Sequence[Sequence[float]]) -> list[tuple[float, ...]]:
     """The way back from ``q_now`` (somewhere on the polyline ``waypoints``) to its first point.
 
@@ -48,10 +55,7 @@ def reverse_path_to(q_now: Sequence[float], waypoints: Sequence[Sequence[float]]
     W = np.asarray(waypoints, dtype=float)
     best_i, best_d = 0, float("inf")
     for i in range(len(W) - 1):
-        a, b = W[i], W[i + 1]
-        ab = b - a
-        t = float(np.clip(np.dot(q - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
-        d = float(np.linalg.norm(a + t * ab - q))
+        d = _segment_distance(q, W[i], W[i + 1])
         if d < best_d:
             best_i, best_d = i, d
     path = [tuple(float(v) for v in q)] + [tuple(float(v) for v in W[j]) for j in range(best_i, -1, -1)]
@@ -339,19 +343,16 @@ def plan_retreat(
         """The TCP's distance [m] from the straight segment of ``line`` (inf without one)."""
         if line is None:
             return float("inf")
-        a, b = (np.asarray(tcp_position_m(line[k]), dtype=float) for k in (0, -1))
-        ab = b - a
-        t = float(np.clip(np.dot(p_now - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
-        return float(np.linalg.norm(a + t * ab - p_now))
+        return _segment_distance(p_now, *(np.asarray(tcp_position_m(line[k]), dtype=float) for k in (0, -1)))
 
     def rise(line, q) -> tuple[RetreatPath, ...]:
         up = reverse_path_to(q, line) if line else []
         return (RetreatPath("retreat", tuple(up)),) if len(up) > 1 else ()
 
-    on_place, on_pick = off(down_place) <= on_line_m, off(down_pick) <= on_line_m
-    if on_place and on_pick:  # both lines within reach: the nearer one
-        on_place = off(down_place) <= off(down_pick)
-        on_pick = not on_place
+    off_place, off_pick = off(down_place), off(down_pick)
+    # on a line within reach; if both are (neighbouring holes), the nearer one
+    on_place = off_place <= on_line_m and off_place <= off_pick
+    on_pick = off_pick <= on_line_m and not on_place
     if holding:
         seat_m = float(np.linalg.norm(p_now - np.asarray(tcp_position_m(down_place[-1])))) if on_place else np.inf
         if seat_m <= release_above_seat_m:

@@ -146,7 +146,7 @@ class ExecutionConfig:
     settle_tolerance_rad: float
     settle_timeout_s: float
     step_timeout_factor: float
-    release_above_seat_m: float = 0.02
+    release_above_seat_m: float
 
 
 @dataclass(frozen=True)
