@@ -98,13 +98,14 @@ class Screen:
         return "packing" if packing_limit(filt, state) is not None else ""
 
 
-def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = None, arm_policy: str = "both") -> dict:
+def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = None, arm_policy: str = "both",
+             plan_ahead: bool = True) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     scene = work / "scene.yaml"
     scene.write_text(scene_text)
     n = sum(ch in "123456789" for ch in yaml.safe_load(scene_text)["racks"][0]["state"])
     out: dict = {"n_tubes": n}
-    with CellSession(scene, home=work / "cell") as cell:
+    with CellSession(scene, home=work / "cell", config={"arrange.yaml": {"arrange": {"plan_ahead": plan_ahead}}}) as cell:
         if fault is not None:
             kind, at_move, params = fault
             inj = cell.rosservice("/yumi_sim/inject_fault", f"{{kind: {kind}, at_move: {at_move}, params_yaml: '{params}'}}")
@@ -120,6 +121,7 @@ def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = N
                n_replans=int(res["n_replans"]), faults=list(res["faults"] or []),
                arranged=goal_met_rows(rows_of(rack["state"]), GOAL) and not truth.get("loose_tubes"),
                accounted=tubes_accounted(truth), planning_s=jobs[-1].get("planning_s", 0.0) if jobs else 0.0,
+               planning_ahead_s=jobs[-1].get("planning_ahead_s", 0.0) if jobs else 0.0,
                recognising_s=jobs[-1].get("recognising_s", 0.0) if jobs else 0.0,
                executing_s=jobs[-1].get("executing_s", 0.0) if jobs else 0.0)
     return out
@@ -140,12 +142,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--arm-policy", default="both", choices=("both", "left", "right"),
                     help="arm policy of the fault-free scenes (the issue's throughput target is for one arm)")
+    ap.add_argument("--plan-ahead", default="on", choices=("on", "off", "both"),
+                    help="arrange.plan_ahead in the cell's config; both: each fault-free scene with it off, then "
+                         "on, and a paired comparison table")
     args = ap.parse_args(argv)
     kinds = [k for k in args.kinds.split(",") if k]
     root = Path(tempfile.mkdtemp(prefix="bench_e2e_"))
     print(f"bench/end_to_end.py: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, work in {root}", flush=True)
 
-    rows = []
+    modes = {"on": (True,), "off": (False,), "both": (False, True)}[args.plan_ahead]
+    rows: dict[bool, list[dict]] = {m: [] for m in modes}
     screen = Screen() if args.scenes else None
     replaced = 0
     for i in range(args.scenes):
@@ -156,22 +162,37 @@ def main(argv: list[str] | None = None) -> int:
             replaced += 1
             seed += 100000  # the next draw of the same size
             text = make_scene(seed, n)
-        r = run_once(text, root / f"scene{i}", arm_policy=args.arm_policy)
-        rows.append(r)
-        print(f"  scene {i}: {n} tubes: {'ok' if r['arranged'] else 'FAILED'} {r['n_moves']} moves, "
-              f"{r['n_replans']} re-plans, {r['wall_s']:.0f} s (recognising {r['recognising_s']:.0f} s, planning "
-              f"{r['planning_s']:.0f} s, executing {r['executing_s']:.0f} s): {r['message'][:120]}", flush=True)
-    if rows:
-        ok = [r for r in rows if r["arranged"]]
-        tph = [3600.0 * r["n_moves"] / r["wall_s"] for r in ok if r["n_moves"]]
-        share = [r["planning_s"] / r["wall_s"] for r in ok]
+        for mode in (modes if i % 2 == 0 else modes[::-1]):  # alternate the order: drift in load cancels
+            r = run_once(text, root / f"scene{i}{'_ahead' if mode else ''}", arm_policy=args.arm_policy,
+                         plan_ahead=mode)
+            rows[mode].append(r)
+            print(f"  scene {i}: {n} tubes, plan ahead {'on' if mode else 'off'}: {'ok' if r['arranged'] else 'FAILED'} "
+                  f"{r['n_moves']} moves, {r['n_replans']} re-plans, {r['wall_s']:.0f} s (recognising "
+                  f"{r['recognising_s']:.0f} s, planning {r['planning_s']:.1f} s + {r['planning_ahead_s']:.1f} s "
+                  f"ahead, executing {r['executing_s']:.0f} s): {r['message'][:120]}", flush=True)
+    if args.scenes:
         print(f"\n{replaced} drawn scene(s) proved infeasible by the planner (a frozen cluster of tubes or a goal region "
               "the gripper cannot fill) were replaced by the next draw of the same size.")
-        print("\n| scenes | tubes | arm policy | arranged (ground truth) | moves median | re-plans median | tubes/hour median | planning share median |")
-        print("|---|---|---|---|---|---|---|---|")
-        print(f"| {len(rows)} | {args.min_tubes}-{args.max_tubes} | {args.arm_policy} | {pct(len(ok), len(rows))} | "
-              f"{statistics.median([r['n_moves'] for r in rows]):.0f} | {statistics.median([r['n_replans'] for r in rows]):.0f} | "
-              f"{statistics.median(tph) if tph else 0:.0f} | {100 * statistics.median(share) if share else 0:.0f} % |")
+        print("\n| scenes | tubes | arm policy | plan ahead | arranged (ground truth) | moves median | re-plans median "
+              "| tubes/hour median | planning share median |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for mode in modes:
+            rs = rows[mode]
+            ok = [r for r in rs if r["arranged"]]
+            tph = [3600.0 * r["n_moves"] / r["wall_s"] for r in ok if r["n_moves"]]
+            share = [r["planning_s"] / r["wall_s"] for r in ok]
+            print(f"| {len(rs)} | {args.min_tubes}-{args.max_tubes} | {args.arm_policy} | {'on' if mode else 'off'} | "
+                  f"{pct(len(ok), len(rs))} | {statistics.median([r['n_moves'] for r in rs]):.0f} | "
+                  f"{statistics.median([r['n_replans'] for r in rs]):.0f} | {statistics.median(tph) if tph else 0:.0f} | "
+                  f"{100 * statistics.median(share) if share else 0:.0f} % |")
+        if len(modes) == 2:
+            pairs = [(a, b) for a, b in zip(rows[False], rows[True]) if a["arranged"] and b["arranged"]]
+            if pairs:
+                gain = [a["wall_s"] / b["wall_s"] for a, b in pairs]
+                print(f"\nPaired ({len(pairs)} scenes arranged both ways): wall time off / on median {statistics.median(gain):.3f} "
+                      f"(min {min(gain):.3f}, max {max(gain):.3f}); planning the robot waited for, median "
+                      f"{statistics.median([a['planning_s'] for a, _ in pairs]):.1f} s off, "
+                      f"{statistics.median([b['planning_s'] for _, b in pairs]):.1f} s on.")
 
     if kinds and args.fault_seeds:
         print("\n| fault | runs | recovered | safely failed | lost tubes | faults seen |")

@@ -136,6 +136,10 @@ def _topic_published(name: str) -> Callable[[], bool]:
     return check
 
 
+#: niceness of the planner daemon: it plans while the robot moves, below the simulator and executive
+PLANNER_NICE = 10
+
+
 def cell_nodes(scene: Path, *, gui: bool = False, rviz: bool = False, cell_only: bool = False) -> list[NodeSpec]:
     """The processes of the cell, in start order. Add new nodes here.
 
@@ -157,7 +161,7 @@ def cell_nodes(scene: Path, *, gui: bool = False, rviz: bool = False, cell_only:
         nodes += [
             NodeSpec("tube_vision", (py, "-m", "tube_vision.node"), ready=_service_up("/tube_vision/recognise")),
             NodeSpec("tube_planner_daemon",
-                     (py, "-m", "tube_planner_daemon.node",
+                     (py, "-m", "tube_planner_daemon.node", f"_nice:={PLANNER_NICE}",
                       "_tube_types:=" + yaml.safe_dump(types, default_flow_style=True).strip()),
                      ready=_service_up("/tube_planner/plan")),
             NodeSpec("tube_exec", (py, "-m", "tube_exec.node"), ready=_service_up("/tube_exec/arrange"),

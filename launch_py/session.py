@@ -55,14 +55,23 @@ class CellSession:
             unless ``master_uri`` is given.
         extra_args: more ``tube-bringup`` arguments (``--rviz``, ``--cell-only``).
         startup_timeout_s: how long the cell may take to come up [s].
+        config: changes to the configuration copy, ``{file: {section: {key: value}}}``, e.g.
+            ``{"arrange.yaml": {"arrange": {"plan_ahead": False}}}`` (validated at start-up as usual).
     """
 
     def __init__(self, scene: Path, *, home: Path | None = None, env: dict[str, str] | None = None,
                  master_uri: str | None = None, extra_args: tuple[str, ...] = (),
-                 startup_timeout_s: float = 240.0) -> None:
+                 startup_timeout_s: float = 240.0,
+                 config: dict[str, dict[str, dict[str, object]]] | None = None) -> None:
         self.home = Path(home) if home is not None else Path(tempfile.mkdtemp(prefix="tube_cell_"))
         self.home.mkdir(parents=True, exist_ok=True)
         self.config_dir = make_cell_config(self.home / "cell" / "config")
+        for name, sections in (config or {}).items():
+            path = self.config_dir / name
+            raw = yaml.safe_load(path.read_text()) or {}
+            for section, values in sections.items():
+                raw.setdefault(section, {}).update(values)
+            path.write_text(yaml.safe_dump(raw, sort_keys=False))
         self.tube_log = self.config_dir.parent / "tube_log.jsonl"
         env = dict(os.environ if env is None else env)
         env.update(ROS_MASTER_URI=master_uri or f"http://127.0.0.1:{free_port()}", ROS_IP="127.0.0.1",

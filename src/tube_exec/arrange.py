@@ -18,6 +18,9 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Protocol, Sequence
 
+import yaml
+
+from tube_common.errors import TubeError
 from tube_common.plan import Arm, MovePlan
 from tube_exec.goals import GoalError, load_named_goals, resolve_goal
 from tube_exec.tube_log import MoveRecord, TubeLog
@@ -35,6 +38,7 @@ __all__ = [
     "ArrangeJob",
     "goal_met",
     "apply_move",
+    "observation_after",
     "held_against_the_move",
     "move_outcome",
 ]
@@ -79,11 +83,16 @@ class Observation:
 
 @dataclass(frozen=True)
 class PlanReply:
-    """The planner's answer: ``status`` solved / infeasible / timeout / invalid / failed."""
+    """The planner's answer: ``status`` solved / infeasible / timeout / invalid / failed.
+
+    ``more``: an answer to :meth:`Planner.plan_first` gives the first move(s) only; ``more`` is
+    how many moves the planner's task plan has after them (0: these are all).
+    """
 
     status: str
     reason: str
     moves: tuple[MovePlan, ...] = ()
+    more: int = 0
 
 
 @dataclass(frozen=True)
@@ -112,6 +121,19 @@ class Planner(Protocol):
     def plan(
         self, obs: Observation, goals: Mapping[str, Grid], arm_policy: str
     ) -> PlanReply: ...
+
+    def plan_first(
+        self, obs: Observation, goals: Mapping[str, Grid], arm_policy: str
+    ) -> PlanReply:
+        """The first move of a plan, as soon as it is planned (``more`` says how many follow)."""
+        ...
+
+    def plan_after(
+        self, obs: Observation, goals: Mapping[str, Grid], arm_policy: str, done: tuple[MovePlan, ...]
+    ) -> PlanReply:
+        """The whole plan from where ``done`` (moves not executed yet) will leave the racks and
+        the arms; called from another thread while they execute."""
+        ...
 
     def report_failure(self, obs: Observation, move: MovePlan, failure: str, cause: str) -> None: ...
 
@@ -144,6 +166,7 @@ class ArrangeReport:
     planning_s: float = 0.0
     executing_s: float = 0.0
     recognising_s: float = 0.0
+    planning_ahead_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -153,6 +176,7 @@ class ArrangeSettings:
     max_replans: int = 6
     max_rescans: int = 2
     verify_every_move: bool = False
+    plan_ahead: bool = True  #: plan the moves after the first while the first executes
 
 
 ProgressFn = Callable[[str, int, int, int, str], None]
@@ -222,8 +246,67 @@ def apply_move(racks: Mapping[str, Grid], move: MovePlan) -> dict[str, Grid]:
     return {k: tuple(v) for k, v in out.items()}
 
 
+def observation_after(obs: Observation, moves: tuple[MovePlan, ...]) -> Observation:
+    """What vision should see once ``moves`` have run: the racks with each tube moved, and the
+    same ``state_yaml`` (poses, tube types, everything else) with each rack's ``state`` rows
+    rewritten. For planning ahead while the moves execute.
+
+    Raises:
+        TubeError: ``obs`` is not a successful recognition, or a move names a rack or hole it
+            does not have, or its source does not hold the move's tube type.
+    """
+    if not obs.ok:
+        raise TubeError(f"cannot plan ahead from a failed recognition: {obs.message}")
+    racks = dict(obs.racks)
+    for m in moves:
+        s, d = m.from_hole, m.to_hole
+        for hole, what in ((s, "source"), (d, "target")):
+            rows = racks.get(hole.rack)
+            if rows is None or not (0 <= hole.row < len(rows) and 0 <= hole.col < len(rows[hole.row])):
+                raise TubeError(f"move {m.tube_type} {s} -> {d}: no {what} hole {hole} in the racks seen")
+        if racks[s.rack][s.row][s.col] != m.tube_type:
+            raise TubeError(f"move {m.tube_type} {s} -> {d}: {s} holds {racks[s.rack][s.row][s.col]!r}")
+        if racks[d.rack][d.row][d.col] != ".":
+            raise TubeError(f"move {m.tube_type} {s} -> {d}: {d} is not empty")
+        racks = apply_move(racks, m)
+    doc = yaml.safe_load(obs.state_yaml) or {}
+    for rack in doc.get("racks", []) or []:
+        name = str(rack.get("name"))
+        if name in racks:
+            rack["state"] = "".join(" ".join(row) + "\n" for row in racks[name])
+    return Observation(ok=True, message=obs.message, racks=racks,
+                       state_yaml=yaml.safe_dump(doc, sort_keys=False), loose_tubes=obs.loose_tubes,
+                       unexpected_objects=obs.unexpected_objects)
+
+
 def _count_tubes(racks: Mapping[str, Grid]) -> int:
     return sum(ch not in ".?" for rows in racks.values() for row in rows for ch in row)
+
+
+class _PlanAhead:
+    """:meth:`Planner.plan_after` in a thread of its own, started at once; :meth:`result` waits."""
+
+    def __init__(self, planner: Planner, obs: Observation, goals: Mapping[str, Grid], arm_policy: str,
+                 done: tuple[MovePlan, ...]) -> None:
+        self._reply: PlanReply | None = None
+        self.busy_s = 0.0
+        self._thread = threading.Thread(target=self._run, args=(planner, obs, goals, arm_policy, done),
+                                        name="plan_ahead", daemon=True)
+        self._thread.start()
+
+    def _run(self, planner: Planner, obs: Observation, goals: Mapping[str, Grid], arm_policy: str,
+             done: tuple[MovePlan, ...]) -> None:
+        t0 = time.monotonic()
+        try:
+            self._reply = planner.plan_after(obs, goals, arm_policy, done)
+        except Exception as exc:  # noqa: BLE001 - a planner bug must not hang or kill the job
+            self._reply = PlanReply("failed", f"planning ahead raised {type(exc).__name__}: {exc}")
+        self.busy_s = time.monotonic() - t0
+
+    def result(self) -> PlanReply:
+        self._thread.join()
+        assert self._reply is not None
+        return self._reply
 
 
 class ArrangeJob:
@@ -248,7 +331,7 @@ class ArrangeJob:
         self._named = dict(named_goals) if named_goals is not None else load_named_goals()
         self._progress = progress or (lambda *a: None)
         self._clock = clock
-        self._t = {"plan": 0.0, "exec": 0.0, "recog": 0.0}
+        self._t = {"plan": 0.0, "exec": 0.0, "recog": 0.0, "ahead": 0.0}
 
     # -- helpers -------------------------------------------------------------------------------
     def _scan(self) -> Observation:
@@ -294,6 +377,7 @@ class ArrangeJob:
             planning_s=self._t["plan"],
             executing_s=self._t["exec"],
             recognising_s=self._t["recog"],
+            planning_ahead_s=self._t["ahead"],
         )
         self._log.job(
             job_id,
@@ -307,6 +391,7 @@ class ArrangeJob:
                 "planning_s": round(report.planning_s, 3),
                 "executing_s": round(report.executing_s, 3),
                 "recognising_s": round(report.recognising_s, 3),
+                "planning_ahead_s": round(report.planning_ahead_s, 3),
             },
         )
         self._progress("done" if success else "failed", -1, n_moves, n_replans, message)
@@ -379,9 +464,14 @@ class ArrangeJob:
                     f"gave up after {n_replans - 1} re-plans (faults: {', '.join(faults) or 'none'}); "
                     f"stopped safely", n_moves, n_replans, faults, obs)
 
+            # Planning ahead: the first move first, the rest planned while it executes.
+            ahead_mode = self._settings.plan_ahead and not request.dry_run
             self._progress("plan", -1, 0, n_replans, "planning")
             tp = time.monotonic()
-            reply = self._planner.plan(obs, goals, request.arm_policy)
+            if ahead_mode:
+                reply = self._planner.plan_first(obs, goals, request.arm_policy)
+            else:
+                reply = self._planner.plan(obs, goals, request.arm_policy)
             self._t["plan"] += time.monotonic() - tp
             if reply.status != "solved":
                 nothing = "; nothing moved" if n_moves == 0 else "; stopped safely"
@@ -392,57 +482,93 @@ class ArrangeJob:
                                     f"dry run: {len(reply.moves)} moves planned; nothing moved",
                                     len(reply.moves), 0, faults, obs)
 
+            moves = list(reply.moves)
+            n_planned = len(moves) + (reply.more if ahead_mode else 0)
+            ahead = (_PlanAhead(self._planner, obs, goals, request.arm_policy, tuple(moves))
+                     if ahead_mode and reply.more > 0 and moves else None)
             expected = dict(obs.racks)
+            before = obs  # the racks as the next move will find them
             interrupted = False
-            for k, move in enumerate(reply.moves):
-                if cancel.is_set():
+            k = 0
+            try:
+                while True:
+                    if k == len(moves) and ahead is not None:
+                        tw = time.monotonic()
+                        rest = ahead.result()
+                        self._t["plan"] += time.monotonic() - tw
+                        self._t["ahead"] += ahead.busy_s
+                        ahead = None
+                        if rest.status != "solved":
+                            ok, why = self._executor.recover()  # the arm home, out of the sensor's view
+                            return self._report(
+                                job_id, t0, False,
+                                f"planning {rest.status} after {n_moves} move(s): {rest.reason}; stopped safely"
+                                + ("" if ok else f" (the arm did not go home: {why})"),
+                                n_moves, n_replans, faults, self._recognise(n_replans, n_tubes_start))
+                        moves += rest.moves
+                        n_planned = len(moves)
+                        continue
+                    if k >= len(moves):
+                        break
+                    move = moves[k]
+                    if cancel.is_set():
+                        interrupted = True
+                        break
+                    self._progress("execute", k, n_planned, n_replans,
+                                   f"{move.tube_type} {move.from_hole} -> {move.to_hole} ({move.arm.value} arm)")
+                    start = self._clock()
+                    te = time.monotonic()
+                    out = self._executor.execute(move, cancel)
+                    self._t["exec"] += time.monotonic() - te
+                    end = self._clock()
+                    if out.success:
+                        n_moves += 1
+                        expected = apply_move(expected, move)
+                        try:
+                            before = observation_after(before, (move,))
+                        except TubeError:  # only failure records use it; the racks are tracked above
+                            pass
+                        self._log.move(MoveRecord(job_id, n_moves - 1, move.tube_type, move.from_hole,
+                                                  move.to_hole, move.arm.value, start, end, "placed"))
+                        if self._settings.verify_every_move:
+                            self._progress("verify", k, n_planned, n_replans, "checking the move")
+                            check = self._recognise(n_replans, n_tubes_start)
+                            if not (check.ok and dict(check.racks) == expected):
+                                faults.append("verify_mismatch")
+                                obs = check
+                                interrupted = True
+                                break
+                        k += 1
+                        continue
+                    # A fault: the executor has already stopped safely.
+                    faults.append(out.fault or "unknown_fault")
+                    outcome, failure = move_outcome(out.fault, out.failed_step)
+                    self._log.move(MoveRecord(job_id, n_moves, move.tube_type, move.from_hole, move.to_hole,
+                                              move.arm.value, start, end, outcome, out.fault, out.cause))
+                    if outcome == "placed":  # released in its target; the arm failed rising from it
+                        n_moves += 1
+                        expected = apply_move(expected, move)
+                    if held_against_the_move(out.fault, out.failed_step):
+                        # recorded in the state the move was tried in (its holes' neighbourhoods)
+                        self._planner.report_failure(before, move, failure, out.cause)
+                    self._progress("recover", k, n_planned, n_replans, f"{out.fault}: {out.cause}")
+                    ok, why = self._executor.recover()
+                    if not ok:
+                        return self._report(job_id, t0, False,
+                                            f"fault {out.fault} ({out.cause}) and recovery failed: {why}",
+                                            n_moves, n_replans, faults, obs)
                     interrupted = True
                     break
-                self._progress("execute", k, len(reply.moves), n_replans,
-                               f"{move.tube_type} {move.from_hole} -> {move.to_hole} ({move.arm.value} arm)")
-                start = self._clock()
-                te = time.monotonic()
-                out = self._executor.execute(move, cancel)
-                self._t["exec"] += time.monotonic() - te
-                end = self._clock()
-                if out.success:
-                    n_moves += 1
-                    expected = apply_move(expected, move)
-                    self._log.move(MoveRecord(job_id, n_moves - 1, move.tube_type, move.from_hole,
-                                              move.to_hole, move.arm.value, start, end, "placed"))
-                    if self._settings.verify_every_move:
-                        self._progress("verify", k, len(reply.moves), n_replans, "checking the move")
-                        check = self._recognise(n_replans, n_tubes_start)
-                        if not (check.ok and dict(check.racks) == expected):
-                            faults.append("verify_mismatch")
-                            obs = check
-                            interrupted = True
-                            break
-                    continue
-                # A fault: the executor has already stopped safely.
-                faults.append(out.fault or "unknown_fault")
-                outcome, failure = move_outcome(out.fault, out.failed_step)
-                self._log.move(MoveRecord(job_id, n_moves, move.tube_type, move.from_hole, move.to_hole,
-                                          move.arm.value, start, end, outcome, out.fault, out.cause))
-                if outcome == "placed":  # released in its target; the arm failed rising from it
-                    n_moves += 1
-                    expected = apply_move(expected, move)
-                if held_against_the_move(out.fault, out.failed_step):
-                    self._planner.report_failure(obs, move, failure, out.cause)
-                self._progress("recover", k, len(reply.moves), n_replans, f"{out.fault}: {out.cause}")
-                ok, why = self._executor.recover()
-                if not ok:
-                    return self._report(job_id, t0, False,
-                                        f"fault {out.fault} ({out.cause}) and recovery failed: {why}",
-                                        n_moves, n_replans, faults, obs)
-                interrupted = True
-                break
+            finally:
+                if ahead is not None:  # a fault or a cancel: the moves planned ahead are dropped
+                    ahead.result()
+                    self._t["ahead"] += ahead.busy_s
             if cancel.is_set():
                 return self._report(job_id, t0, False, "cancelled by the operator; robot stopped safely",
                                     n_moves, n_replans, faults, self._recognise(n_replans, n_tubes_start))
             if interrupted:
                 n_replans += 1
-            self._progress("verify", -1, len(reply.moves), n_replans, "looking again")
+            self._progress("verify", -1, n_planned, n_replans, "looking again")
             obs = self._recognise(n_replans, n_tubes_start)
             if not interrupted and obs.ok and not goal_met(obs.racks, goals):
                 # All moves ran but the racks do not match: a wrong detection or an unseen slip.

@@ -11,11 +11,14 @@ from typing import Any, Mapping
 
 import yaml
 
-from tube_common.plan import MovePlan, move_plan_from_dict, move_plan_to_dict
+from tube_common.errors import TubeError
+from tube_common.plan import JointPathStep, MovePlan, move_plan_from_dict, move_plan_to_dict
+from tube_common.robot import ARM_JOINT_NAMES
 from tube_exec.arrange import Observation
 
 __all__ = [
     "observation_from_state_yaml",
+    "joints_after",
     "goals_to_yaml",
     "moves_from_msgs",
     "move_to_msg",
@@ -48,6 +51,29 @@ def observation_from_state_yaml(ok: bool, message: str, state_yaml: str) -> Obse
         return Observation(ok=False, message=message or "no rack seen", state_yaml=state_yaml)
     return Observation(ok=True, message=message, racks=racks, state_yaml=state_yaml, loose_tubes=n_loose,
                        unexpected_objects=objects)
+
+
+def joints_after(names: list[str], positions: list[float], moves: tuple[MovePlan, ...]) -> list[float]:
+    """The joint positions once ``moves`` have run: each arm ends at the last waypoint of its last
+    joint path among them (the other joints as given). Names and positions as in a JointState.
+
+    Raises:
+        TubeError: lengths differ, or a moving arm's joints are not all named.
+    """
+    if len(names) != len(positions):
+        raise TubeError(f"joint state has {len(names)} names but {len(positions)} positions")
+    out = [float(v) for v in positions]
+    index = {n: i for i, n in enumerate(names)}
+    for m in moves:
+        for step in m.steps:
+            if not isinstance(step, JointPathStep):
+                continue
+            missing = [n for n in ARM_JOINT_NAMES[step.arm] if n not in index]
+            if missing:
+                raise TubeError(f"joint state lacks {', '.join(missing)}")
+            for n, v in zip(ARM_JOINT_NAMES[step.arm], step.waypoints_rad[-1]):
+                out[index[n]] = float(v)
+    return out
 
 
 def goals_to_yaml(goals: Mapping[str, tuple[str, ...]]) -> str:

@@ -20,7 +20,7 @@ namespaces and ids are stable, so rviz updates markers in place.
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -267,6 +267,18 @@ class _PlannerWatch:
             self._markers.on_plan(tuple(reply.moves))
         return reply
 
+    def plan_first(self, *args: Any, **kwargs: Any) -> Any:
+        reply = self._planner.plan_first(*args, **kwargs)
+        if getattr(reply, "status", "") == "solved":
+            self._markers.on_plan(tuple(reply.moves))
+        return reply
+
+    def plan_after(self, obs: Any, goals: Any, arm_policy: str, done: Sequence[MovePlan]) -> Any:
+        reply = self._planner.plan_after(obs, goals, arm_policy, done)
+        if getattr(reply, "status", "") == "solved":
+            self._markers.extend_plan(tuple(done), tuple(reply.moves))
+        return reply
+
     def __getattr__(self, name: str) -> Any:
         return getattr(self._planner, name)
 
@@ -336,6 +348,24 @@ class ExecMarkers:
         with self._lock:
             self._moves, self._endpoints = tuple(kept), tuple(ends)
             self._progress = PlanProgress("plan", n_moves=len(kept))
+            self._publish_locked()
+
+    def extend_plan(self, drawn: Sequence[MovePlan], more: Sequence[MovePlan]) -> None:
+        """Moves planned ahead: appended to the plan drawn if that is still ``drawn`` and none of
+        its moves faulted (else they are stale and left out); the progress is kept."""
+        kept, ends = [], []
+        for m in more:
+            try:
+                ends.append(move_endpoints(m, self._tcp))
+                kept.append(m)
+            except TubeError as exc:
+                self._rospy.logwarn("tube_exec markers: %s", exc)
+        with self._lock:
+            if tuple(self._moves) != tuple(drawn) or self._progress.failed >= 0 or self._progress.faulted:
+                return
+            self._moves = tuple(self._moves) + tuple(kept)
+            self._endpoints = tuple(self._endpoints) + tuple(ends)
+            self._progress = replace(self._progress, n_moves=len(self._moves))
             self._publish_locked()
 
     def on_progress(self, phase: str, move_index: int, n_moves: int) -> None:

@@ -16,6 +16,7 @@ Interfaces (names are part of the product):
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import threading
 from pathlib import Path
@@ -30,8 +31,15 @@ from tube_exec.arrange import (
     ArrangeSettings,
     Observation,
     PlanReply,
+    observation_after,
 )
-from tube_exec.conversions import goals_to_yaml, move_to_msg, moves_from_msgs, observation_from_state_yaml
+from tube_exec.conversions import (
+    goals_to_yaml,
+    joints_after,
+    move_to_msg,
+    moves_from_msgs,
+    observation_from_state_yaml,
+)
 from tube_exec.goals import CapturedGoals, GoalError, goal_from_rows, load_named_goals
 from tube_exec.markers import ExecMarkers
 from tube_exec.tube_log import TubeLog
@@ -51,6 +59,7 @@ class ArrangeConfig:
             max_replans=int(require_number(a, "max_replans", "arrange", minimum=0, maximum=100, integer=True)),
             max_rescans=int(require_number(a, "max_rescans", "arrange", minimum=0, maximum=10, integer=True)),
             verify_every_move=bool(a.get("verify_every_move", False)),
+            plan_ahead=_flag(a, "plan_ahead", source),
         )
         self.tube_log = Path(str(a.get("tube_log", "runs/tube_log.jsonl")))
         self.captured_goals = Path(str(a.get("captured_goals", "runs/captured_goals.yaml")))
@@ -58,6 +67,13 @@ class ArrangeConfig:
         self.srv_plan = str(s.get("plan", "/tube_planner/plan"))
         self.srv_report = str(s.get("report_failure", "/tube_planner/report_failure"))
         self.wait_s = require_number(s, "wait_s", "services", minimum=0.0, maximum=600.0)
+
+
+def _flag(section: Mapping[str, Any], key: str, source: str) -> bool:
+    value = section.get(key)
+    if not isinstance(value, bool):
+        raise ConfigError(source, f"arrange.{key} must be true or false, got {value!r}")
+    return value
 
 
 def load_arrange_config(path: Path | None = None) -> ArrangeConfig:
@@ -104,17 +120,43 @@ class RosPlanner:
         self._joint_state_fn = joint_state_fn
 
     def plan(self, obs: Observation, goals, arm_policy: str) -> PlanReply:
+        return self._call(self._plan, obs, goals, arm_policy, self._joint_state_fn(), incremental=False)
+
+    def plan_first(self, obs: Observation, goals, arm_policy: str) -> PlanReply:
+        return self._call(self._plan, obs, goals, arm_policy, self._joint_state_fn(), incremental=True)
+
+    def plan_after(self, obs: Observation, goals, arm_policy: str, done) -> PlanReply:
+        """The plan from where ``done`` leaves racks and arms (called from the planning-ahead
+        thread: it has a service proxy of its own)."""
+        from tube_arrange.srv import PlanArrangement
+
+        try:
+            after = observation_after(obs, tuple(done))
+            js = self._joint_state_fn()
+            js.position = joints_after(list(js.name), list(js.position), tuple(done))
+        except TubeError as exc:
+            return PlanReply("failed", f"cannot plan ahead: {exc}")
+        proxy = self._rospy.ServiceProxy(self._plan_name, PlanArrangement)
+        return self._call(proxy, after, goals, arm_policy, js, incremental=False)
+
+    def _call(self, proxy, obs: Observation, goals, arm_policy: str, joint_state, incremental: bool) -> PlanReply:
         rospy = self._rospy
         for attempt in (0, 1):
             try:
-                resp = self._plan(
+                resp = proxy(
                     state_yaml=obs.state_yaml,
                     goal_yaml=goals_to_yaml(goals),
-                    joint_state=self._joint_state_fn(),
+                    joint_state=joint_state,
                     arm_policy=arm_policy,
-                    incremental=False,
+                    incremental=incremental,
                 )
-                return PlanReply(resp.status, resp.reason, moves_from_msgs(resp.moves))
+                more = 0
+                if incremental and resp.status == "solved":
+                    try:
+                        more = len(json.loads(resp.plan_json).get("remaining") or ())
+                    except (ValueError, AttributeError):
+                        more = 0
+                return PlanReply(resp.status, resp.reason, moves_from_msgs(resp.moves), more)
             except (rospy.ServiceException, rospy.ROSException) as exc:
                 if attempt == 1:
                     return PlanReply("failed", f"planner daemon {self._plan_name} not reachable: {exc}")

@@ -37,7 +37,7 @@ from tube_planner_daemon.kinematics import ArmKinematics, load_arm_kinematics
 from tube_planner_daemon.motion import ArmMotion
 from tube_planner_daemon.planner_config import PlannerConfig, load_planner_config
 from tube_planner_daemon.planning_world import CellConfig, PlanningWorld, RackPlacement, load_cell_config
-from tube_planner_daemon.task import TaskMove, TaskState, WeightMap, is_legal, plan_task
+from tube_planner_daemon.task import TaskMove, TaskPlanResult, TaskState, TaskStatus, WeightMap, is_legal, plan_task
 from tube_planner_daemon.transforms import make_transform, rot_x
 
 __all__ = ["ARM_POLICIES", "CombinedResult", "CombinedPlanner", "MoveOutcome"]
@@ -519,6 +519,7 @@ class CombinedPlanner:
         max_moves: int | None = None,
         go_home: bool = True,
         on_move: Callable[[MovePlan], None] | None = None,
+        task_plan: Sequence[TaskMove] | None = None,
     ) -> CombinedResult:
         """Plan the whole arrangement (or its first ``max_moves`` moves) from ``state``.
 
@@ -530,6 +531,10 @@ class CombinedPlanner:
             max_moves: incremental mode: stop after this many solved moves.
             go_home: when all moves are planned, end with the arms at home.
             on_move: called with each solved move as soon as it is planned.
+            task_plan: a task plan to go on with instead of searching afresh (the ``remaining``
+                moves of an incremental result, now that its moves have run); used only if it
+                solves ``state``, every move legal under the simple filters and allowed by the
+                weight map; otherwise the task search runs as usual.
 
         Returns:
             The result; expected failures are values with a one-line reason.
@@ -609,7 +614,13 @@ class CombinedPlanner:
                 # a move was planned since: footprint records of the last state no longer apply
                 local, local_state = wm.copy(), state
             tp = None
-            if self.footprints and len(moves) >= next_footprint_tp:
+            if task_plan is not None and not moves and record.n_task_plans == 0:
+                tp = _continued_plan(state, tuple(task_plan), local)
+                task_plan = None
+                if tp is not None:
+                    record.task_plan(tp.status.value, 0.0, n_moves=tp.n_moves, expanded=0,
+                                     reason="the rest of the previous (incremental) plan", weight_map_records=len(local))
+            if tp is None and self.footprints and len(moves) >= next_footprint_tp:
                 # First the task search built around the gripper's footprint (footprint_task.py); the
                 # simple-filter task planner when that fails (and the footprint search again only once
                 # a few more moves are planned: a smaller problem).
@@ -730,3 +741,19 @@ class CombinedPlanner:
             if extra:
                 moves[-1] = replace(moves[-1], steps=moves[-1].steps + tuple(extra))
         return result("solved", "")
+
+
+def _continued_plan(state: TaskState, moves: tuple[TaskMove, ...], wm: WeightMap) -> TaskPlanResult | None:
+    """``moves`` as a task plan from ``state`` if each is legal under the simple filters and allowed
+    by ``wm`` in turn and they end solved; else None."""
+    here = state
+    for m in moves:
+        try:
+            if not is_legal(here, m) or not wm.allows(here, m):
+                return None
+        except StateError:
+            return None
+        here = here.apply(m)
+    if not here.is_solved():
+        return None
+    return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), state.misplaced(), False, 0, 0.0)

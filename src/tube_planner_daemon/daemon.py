@@ -74,6 +74,8 @@ class PlannerDaemon:
         self._planner_key: Any = None
         self._weights: dict[Any, WeightMap] = {}
         self._goals: dict[str, tuple[str, ...]] = {}
+        #: the last incremental reply's (state after its moves, arm policy, the rest of its task plan)
+        self._continuation: tuple[TaskState, str, tuple[TaskMove, ...]] | None = None
 
     def warm_up(self) -> tuple[str, ...]:
         """Build the gripper's footprint tables (about 2 s each) for every rack type of
@@ -204,8 +206,17 @@ class PlannerDaemon:
                     if rack.goal is not None:
                         self._goals[rack.name] = rack.goal
                 wm = self._weights.setdefault(self._layout_key(state), WeightMap())
+                # Asked for the plan from where the last incremental reply's moves leave the racks
+                # (planning ahead): go on with the rest of that task plan, so the moves are those
+                # a whole plan would have had; a failure reported since, or another state, plans afresh.
+                cont = self._continuation
+                self._continuation = None
+                rest = cont[2] if cont is not None and cont[0] == state and cont[1] == policy else None
                 result: CombinedResult = planner.plan(state, q, weight_map=wm, arm_policy=policy,
-                                                      max_moves=1 if incremental else None, go_home=not incremental)
+                                                      max_moves=1 if incremental else None, go_home=True,
+                                                      task_plan=rest)
+                if incremental and result.status == "solved" and result.remaining:
+                    self._continuation = (result.final_state, policy, tuple(result.remaining))
                 markers = tuple(build_markers(result.moves, result.reasonings, planner.world.hole_pose,
                                               planner.kin, planner.grasps))
             except TubeError as exc:
@@ -229,6 +240,7 @@ class PlannerDaemon:
                 problem, _ = self._problem(state_yaml, None)
                 state = TaskState.from_problem(problem)
                 tm = TaskMove.from_dict(move)
+                self._continuation = None  # a move failed: the next plan searches afresh
                 wm = self._weights.setdefault(self._layout_key(state), WeightMap())
                 wm.record_move_failure(state, tm, failure)
             except TubeError as exc:

@@ -19,6 +19,7 @@ type name, used when a request names none; default: the default scene's).
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from typing import Any, Sequence
@@ -74,6 +75,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     rospy.init_node("tube_planner_daemon", argv=list(argv) if argv is not None else None)
     frame_id = str(rospy.get_param("~frame_id", "world"))
+    niceness = rospy.get_param("~nice", 0)
+    if not isinstance(niceness, int) or not 0 <= niceness <= 19:
+        rospy.logfatal("~nice must be an integer from 0 to 19, got %r", niceness)
+        return 2
+    if niceness:
+        # Plans are made while the robot moves (planning ahead): below the simulator and the
+        # executive, so that a long plan never takes their CPU time.
+        os.nice(niceness)
     types = rospy.get_param("~tube_types", None)
     if types is not None and not isinstance(types, dict):
         rospy.logfatal("~tube_types must map type characters to tube type names, got %r", types)

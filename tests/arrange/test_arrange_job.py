@@ -94,21 +94,45 @@ class Cell:
 
 
 class TaskOnlyPlanner:
-    """The real task planner; every task move becomes a MovePlan for the right arm."""
+    """The real task planner; every task move becomes a MovePlan for the right arm.
+
+    ``calls`` lists what was asked: ``plan``, ``first`` or ``after`` (with the moves it was after).
+    """
 
     def __init__(self):
         self.weights = WeightMap()
         self.reports: list[tuple[str, str]] = []
+        self.reported_racks: list[dict] = []
+        self.calls: list[tuple] = []
+        self.after_started = threading.Event()
 
-    def plan(self, obs, goals, arm_policy) -> PlanReply:
-        racks = tuple(RackProblem(name=n, rack_type=None, state=rows, goal=goals[n], raw={})
-                      for n, rows in obs.racks.items())
-        res = plan_task(TaskState.from_problem(racks), weight_map=self.weights, timeout_s=5.0)
+    def _plan_racks(self, racks, goals) -> PlanReply:
+        problem = tuple(RackProblem(name=n, rack_type=None, state=rows, goal=goals[n], raw={})
+                        for n, rows in racks.items())
+        res = plan_task(TaskState.from_problem(problem), weight_map=self.weights, timeout_s=5.0)
         moves = tuple(MovePlan(m.tube_type, m.src, m.dst, Arm.RIGHT, GRASP, ()) for m in res.moves)
         return PlanReply(res.status.value if hasattr(res.status, "value") else str(res.status), res.reason, moves)
 
+    def plan(self, obs, goals, arm_policy) -> PlanReply:
+        self.calls.append(("plan",))
+        return self._plan_racks(obs.racks, goals)
+
+    def plan_first(self, obs, goals, arm_policy) -> PlanReply:
+        self.calls.append(("first",))
+        full = self._plan_racks(obs.racks, goals)
+        return PlanReply(full.status, full.reason, full.moves[:1], max(len(full.moves) - 1, 0))
+
+    def plan_after(self, obs, goals, arm_policy, done) -> PlanReply:
+        self.calls.append(("after", tuple(done)))
+        self.after_started.set()
+        racks = dict(obs.racks)
+        for m in done:
+            racks = apply_move(racks, m)
+        return self._plan_racks(racks, goals)
+
     def report_failure(self, obs, move, failure, cause):
         self.reports.append((failure, cause))
+        self.reported_racks.append(dict(obs.racks))
 
 
 START = ("1.2.", "2..1", "....")
@@ -287,3 +311,89 @@ def test_already_arranged(tmp_path):
     cell = Cell({"main": ("11..", "..22", "....")})
     report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest(GOAL))
     assert report.success and report.n_moves == 0 and "already arranged" in report.message
+
+
+# -- planning ahead ---------------------------------------------------------------------------
+
+class Watching(Cell):
+    """A cell that notes, per move, whether the planner was already planning ahead."""
+
+    def __init__(self, racks, planner, faults=None):
+        super().__init__(racks, faults)
+        self.planner = planner
+        self.ahead_during: list[bool] = []
+        self.done: list[MovePlan] = []
+
+    def execute(self, move, cancel):
+        self.ahead_during.append(self.planner.after_started.wait(2.0) if self.attempts == 0 else False)
+        out = super().execute(move, cancel)
+        if out.success:
+            self.done.append(move)
+        return out
+
+
+def test_the_rest_is_planned_while_the_first_move_executes(tmp_path):
+    planner = TaskOnlyPlanner()
+    cell = Watching({"main": START}, planner)
+    report = job(cell, planner, tmp_path).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    assert [c[0] for c in planner.calls] == ["first", "after"]
+    assert planner.calls[1][1] == tuple(cell.done[:1])  # planned from where the first move leaves the rack
+    assert cell.ahead_during[0] is True  # the planner ran while the first move executed
+    assert report.n_moves == len(cell.done) >= 2 and report.planning_ahead_s > 0.0
+    job_rec = [r for r in read_log(tmp_path / "log.jsonl") if r["record"] == "job"][-1]
+    assert job_rec["planning_ahead_s"] > 0.0
+
+
+def test_without_planning_ahead_the_whole_plan_comes_first(tmp_path):
+    planner = TaskOnlyPlanner()
+    cell = Cell({"main": START})
+    report = job(cell, planner, tmp_path, plan_ahead=False).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    assert planner.calls == [("plan",)] and report.planning_ahead_s == 0.0
+
+
+def test_a_fault_in_the_first_move_drops_the_moves_planned_ahead(tmp_path):
+    planner = TaskOnlyPlanner()
+    cell = Watching({"main": START}, planner, faults={0: "slip_lift"})
+    report = job(cell, planner, tmp_path).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    assert report.n_replans == 1 and cell.recovered == 1
+    # after the fault: looked again and planned afresh from what was seen (first + after again)
+    assert [c[0] for c in planner.calls] == ["first", "after", "first", "after"]
+    assert goal_met(cell.racks, {"main": ("11..", "..22", "....")})
+
+
+def test_a_failure_is_recorded_in_the_state_the_move_was_tried_in(tmp_path):
+    planner = TaskOnlyPlanner()
+    cell = Watching({"main": START}, planner, faults={1: "overload_place"})
+    report = job(cell, planner, tmp_path).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    assert [f for f, _ in planner.reports] == ["place"]
+    # the racks after the first move, not as they were when the plan was made
+    assert planner.reported_racks[0] == apply_move({"main": START}, cell.done[0])
+
+
+def test_when_planning_ahead_fails_the_job_stops_safely_with_the_reason(tmp_path):
+    class Stuck(TaskOnlyPlanner):
+        def plan_after(self, obs, goals, arm_policy, done):
+            super().plan_after(obs, goals, arm_policy, done)
+            return PlanReply("timeout", "no plan within 5 s")
+
+    planner = Stuck()
+    cell = Cell({"main": START})
+    report = job(cell, planner, tmp_path).run(ArrangeRequest(GOAL))
+    assert not report.success and report.n_moves == 1 and cell.recovered == 1
+    assert report.message == "planning timeout after 1 move(s): no plan within 5 s; stopped safely"
+
+
+def test_a_planner_that_raises_while_planning_ahead_does_not_hang_the_job(tmp_path):
+    class Broken(TaskOnlyPlanner):
+        def plan_after(self, obs, goals, arm_policy, done):
+            raise RuntimeError("daemon bug")
+
+    cell = Cell({"main": START})
+    report = job(cell, Broken(), tmp_path).run(ArrangeRequest(GOAL))
+    assert not report.success and report.n_moves == 1
+    assert report.message == ("planning failed after 1 move(s): planning ahead raised RuntimeError: daemon bug; "
+                              "stopped safely")

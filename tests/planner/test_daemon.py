@@ -7,7 +7,8 @@ import json
 import pytest
 import yaml
 
-from tube_common.plan import move_plan_to_dict
+from tube_common.plan import Arm, move_plan_to_dict
+from tube_common.robot import ARM_JOINT_NAMES
 from tube_planner_daemon.daemon import PlannerDaemon
 
 from planner_scenes import TYPES
@@ -86,3 +87,43 @@ def test_warm_up_builds_the_footprint_tables_of_every_rack_type():
     cached = {key[2].name for key in footprint._CACHE}
     assert set(built) <= cached
     assert PlannerDaemon({"1": "no_such_tube"}).warm_up() == ()
+
+
+def test_incremental_reply_that_completes_the_plan_ends_at_home(daemon):
+    # (a tube of its own: the module's daemon keeps the failures other tests recorded)
+    empty = ". . . . . . . . . .\n"
+    one = dict(STATE, racks=[dict(STATE["racks"][0], state=empty * 2 + ". . . 2 . . . . . .\n" + empty * 2)])
+    goal = {"main": empty * 2 + ". . . . . . 2 . . .\n" + empty * 2}
+    reply = daemon.plan(yaml.safe_dump(one), yaml.safe_dump(goal), incremental=True)
+    assert reply.status == "solved" and len(reply.moves) == 1, reply.reason
+    assert not json.loads(reply.plan_json)["remaining"]
+    assert reply.moves[0].steps[-1].name == "home"  # the last move of a plan takes the arm home
+    two = daemon.plan(yaml.safe_dump(STATE), yaml.safe_dump(GOAL), incremental=True)
+    assert two.moves[0].steps[-1].name != "home"  # more follow: the next starts where this one ends
+
+
+def test_planning_after_an_incremental_reply_goes_on_with_its_task_plan():
+    from tube_exec.arrange import observation_after
+    from tube_exec.conversions import joints_after, observation_from_state_yaml
+
+    empty = ". . . . . . . . . .\n"
+    state = dict(STATE, racks=[dict(STATE["racks"][0], state="1 . . . . . . . . .\n" + empty * 2
+                                    + ". . . 2 . . . . . .\n" + ". . . . . . . 1 . .\n")])
+    goal = {"main": ". . . . . 1 . . . .\n" + empty + ". . . . . . 2 . . .\n" + empty + ". . . . . 1 . . . .\n"}
+    daemon = PlannerDaemon(TYPES)  # no failures recorded by other tests
+    whole = daemon.plan(yaml.safe_dump(state), yaml.safe_dump(goal))
+    first = daemon.plan(yaml.safe_dump(state), yaml.safe_dump(goal), incremental=True)
+    assert whole.status == first.status == "solved" and len(whole.moves) >= 3 and len(first.moves) == 1
+    obs = observation_from_state_yaml(True, "", yaml.safe_dump(state))
+    after = observation_after(obs, first.moves)
+    names = list(ARM_JOINT_NAMES[Arm.LEFT] + ARM_JOINT_NAMES[Arm.RIGHT])
+    home = daemon._planner.home
+    q = joints_after(names, list(home[Arm.LEFT]) + list(home[Arm.RIGHT]), first.moves)
+    rest = daemon.plan(after.state_yaml, yaml.safe_dump(goal), names, q)
+    assert rest.status == "solved", rest.reason
+    logical = lambda ms: [(m.tube_type, m.from_hole, m.to_hole) for m in ms]
+    assert logical(first.moves + rest.moves) == logical(whole.moves)  # the same moves as the whole plan
+    assert "the rest of the previous (incremental) plan" in rest.plan_json
+    again = daemon.plan(after.state_yaml, yaml.safe_dump(goal), names, q)  # used once only
+    assert "the rest of the previous (incremental) plan" not in again.plan_json
+    daemon.close()

@@ -133,3 +133,43 @@ def test_watch_planner_forwards_solved_plans_only(rospy_node):
         assert sorted(_arrows(msgs[0])) == [0, 1]
     finally:
         col.close()
+
+
+def test_moves_planned_ahead_extend_the_drawn_plan_unless_it_faulted(rospy_node):
+    from tube_exec.arrange import PlanReply
+    from tube_exec.markers import CURRENT_RGBA, ExecMarkers
+
+    first, second, third = _real_move(0, Arm.LEFT), _real_move(1, Arm.LEFT), _real_move(2, Arm.LEFT)
+
+    class Planner:
+        def plan_first(self, obs, goals, arm_policy):
+            return PlanReply("solved", "", (first,), 2)
+
+        def plan_after(self, obs, goals, arm_policy, done):
+            return PlanReply("solved", "", (second, third))
+
+    topic = "/test_rviz/exec_markers_ahead"
+    em = ExecMarkers(rospy_node, topic=topic)
+    watched = em.watch_planner(Planner())
+    watched.plan_first(None, None, "both")
+    col = _Collect(rospy_node, topic)  # latched: it gets the first move's picture
+    rgba = lambda m: (round(m.color.r, 3), round(m.color.g, 3), round(m.color.b, 3), round(m.color.a, 3))
+    try:
+        col.wait_for(1)
+        em.on_progress("execute", 0, 3)
+        col.wait_for(2)
+        watched.plan_after(None, None, "both", (first,))
+        msgs = col.wait_for(3)
+        assert sorted(_arrows(msgs[0])) == [0]
+        assert sorted(_arrows(msgs[2])) == [0, 1, 2]
+        assert rgba(_arrows(msgs[2])[0]) == CURRENT_RGBA  # the first move is still the one executing
+        # a fault in the first move: moves planned ahead of it are stale and not drawn
+        watched.plan_first(None, None, "both")
+        em.on_progress("execute", 0, 3)
+        em.on_progress("recover", 0, 3)
+        n = len(col.wait_for(6))
+        watched.plan_after(None, None, "both", (first,))
+        time.sleep(0.5)
+        assert len(col.msgs) == n and sorted(_arrows(col.msgs[-1])) == [0]
+    finally:
+        col.close()
