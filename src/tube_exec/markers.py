@@ -333,11 +333,8 @@ class ExecMarkers:
         """Wrap a planner (``.plan(...) -> PlanReply``) so that each solved plan calls :meth:`on_plan`."""
         return _PlannerWatch(planner, self)
 
-    def on_plan(self, moves: Sequence[MovePlan]) -> None:
-        """A new plan: all its moves pending until progress says otherwise.
-
-        A move whose endpoints cannot be found is logged and left out of the drawing.
-        """
+    def _drawable(self, moves: Sequence[MovePlan]) -> tuple[list[MovePlan], list[MoveEndpoints]]:
+        """The moves whose endpoints can be found, with them; the others are logged and left out."""
         kept, ends = [], []
         for m in moves:
             try:
@@ -345,6 +342,14 @@ class ExecMarkers:
                 kept.append(m)
             except TubeError as exc:
                 self._rospy.logwarn("tube_exec markers: %s", exc)
+        return kept, ends
+
+    def on_plan(self, moves: Sequence[MovePlan]) -> None:
+        """A new plan: all its moves pending until progress says otherwise.
+
+        A move whose endpoints cannot be found is logged and left out of the drawing.
+        """
+        kept, ends = self._drawable(moves)
         with self._lock:
             self._moves, self._endpoints = tuple(kept), tuple(ends)
             self._progress = PlanProgress("plan", n_moves=len(kept))
@@ -353,13 +358,7 @@ class ExecMarkers:
     def extend_plan(self, drawn: Sequence[MovePlan], more: Sequence[MovePlan]) -> None:
         """Moves planned ahead: appended to the plan drawn if that is still ``drawn`` and none of
         its moves faulted (else they are stale and left out); the progress is kept."""
-        kept, ends = [], []
-        for m in more:
-            try:
-                ends.append(move_endpoints(m, self._tcp))
-                kept.append(m)
-            except TubeError as exc:
-                self._rospy.logwarn("tube_exec markers: %s", exc)
+        kept, ends = self._drawable(more)
         with self._lock:
             if tuple(self._moves) != tuple(drawn) or self._progress.failed >= 0 or self._progress.faulted:
                 return

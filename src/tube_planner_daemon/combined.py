@@ -533,8 +533,8 @@ class CombinedPlanner:
             on_move: called with each solved move as soon as it is planned.
             task_plan: a task plan to go on with instead of searching afresh (the ``remaining``
                 moves of an incremental result, now that its moves have run); used only if it
-                solves ``state``, every move legal under the simple filters and allowed by the
-                weight map; otherwise the task search runs as usual.
+                solves ``state``, every move legal in turn (the gripper's footprint, else the
+                simple filters) and allowed by the weight map; otherwise the task search runs.
 
         Returns:
             The result; expected failures are values with a one-line reason.
@@ -615,7 +615,7 @@ class CombinedPlanner:
                 local, local_state = wm.copy(), state
             tp = None
             if task_plan is not None and not moves and record.n_task_plans == 0:
-                tp = _continued_plan(state, tuple(task_plan), local)
+                tp = _continued_plan(state, tuple(task_plan), local, filt)
                 task_plan = None
                 if tp is not None:
                     record.task_plan(tp.status.value, 0.0, n_moves=tp.n_moves, expanded=0,
@@ -743,13 +743,20 @@ class CombinedPlanner:
         return result("solved", "")
 
 
-def _continued_plan(state: TaskState, moves: tuple[TaskMove, ...], wm: WeightMap) -> TaskPlanResult | None:
-    """``moves`` as a task plan from ``state`` if each is legal under the simple filters and allowed
-    by ``wm`` in turn and they end solved; else None."""
+def _continued_plan(state: TaskState, moves: tuple[TaskMove, ...], wm: WeightMap,
+                    filt: FootprintFilter | None) -> TaskPlanResult | None:
+    """``moves`` as a task plan from ``state`` if each is legal in turn (under the gripper's
+    footprint when there is one, which is what made the plan, else the simple filters) and allowed
+    by ``wm``, and they end solved; else None."""
     here = state
+    lay = state.layout
     for m in moves:
         try:
-            if not is_legal(here, m) or not wm.allows(here, m):
+            s, d = lay.index(m.src), lay.index(m.dst)
+            if here.cells[s] != ord(m.tube_type) or here.cells[d] != ord("."):
+                return None
+            legal = filt.move_ok(here.cells, s, d) if filt is not None else is_legal(here, m)
+            if not legal or not wm.allows(here, m):
                 return None
         except StateError:
             return None
