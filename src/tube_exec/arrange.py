@@ -8,6 +8,10 @@ Phases: ``recognise`` -> ``plan`` -> ``execute`` -> ``verify`` -> ``done``; on a
 (safe stop already done by the executor, session restart, gripper opened, arm home), then
 ``recognise`` again and re-plan from what is seen. A job ends ``done`` (the racks match the goal
 as seen by vision) or ``failed`` with a reason; it never ends silently.
+
+Planning ahead (``ArrangeSettings.plan_ahead``): ``plan`` asks for the first move only and the
+rest is planned in a thread of the job while that move executes, from where it will leave the
+racks and the arm; a fault in it drops what was planned ahead.
 """
 
 from __future__ import annotations
@@ -253,7 +257,8 @@ def observation_after(obs: Observation, moves: tuple[MovePlan, ...]) -> Observat
 
     Raises:
         TubeError: ``obs`` is not a successful recognition, or a move names a rack or hole it
-            does not have, or its source does not hold the move's tube type.
+            does not have, its source does not hold the move's tube type, or its target is not
+            empty.
     """
     if not obs.ok:
         raise TubeError(f"cannot plan ahead from a failed recognition: {obs.message}")

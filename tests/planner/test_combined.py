@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from tube_common.plan import Arm, GripperStep, JointPathStep, move_plan_from_dict
+from tube_common.plan import Arm, GripperStep, HoleRef, JointPathStep, move_plan_from_dict
 from tube_planner_daemon.combined import CombinedPlanner
 from tube_planner_daemon.grasps import T_tube_tcp
 from tube_planner_daemon.motion import ArmMotion, interpolate_path, tilt_of
@@ -231,3 +231,27 @@ def test_both_arms_keep_the_arm_of_the_last_move(default_planned):
     assert len(kept.moves) == 2 and kept.moves[0].arm is kept.moves[1].arm
     assert not any(isinstance(s, JointPathStep) and s.name == "home" for s in kept.moves[1].steps
                    if s.arm is not kept.moves[1].arm)
+
+
+def test_a_continued_task_plan_is_checked_with_the_filter_that_made_it():
+    from tube_common.problem import RackProblem
+    from tube_planner_daemon.combined import _continued_plan
+    from tube_planner_daemon.task import TaskMove, TaskState, WeightMap
+
+    # the tube at [1,1] is walled in: no simple-filter pattern is free, so only a filter that
+    # allows the pick (the footprint's, where the gripper fits) makes this plan legal
+    state = TaskState.from_problem((RackProblem("main", None, ("111", "121", "111", "..."), ("111", "1.1", "111", ".2."), {}),))
+    plan = (TaskMove("2", HoleRef("main", 1, 1), HoleRef("main", 3, 1)),)
+
+    class Allows:  # stands in for a FootprintFilter that allows every move
+        def move_ok(self, cells, s, d):
+            return True
+
+    assert _continued_plan(state, plan, WeightMap(), None) is None
+    cont = _continued_plan(state, plan, WeightMap(), Allows())
+    assert cont is not None and cont.moves == plan and cont.solved
+    wm = WeightMap()
+    wm.record_move_failure(state, plan[0], "pick")
+    assert _continued_plan(state, plan, wm, Allows()) is None  # a recorded failure is never replayed
+    wrong = (TaskMove("1", HoleRef("main", 1, 1), HoleRef("main", 3, 1)),)
+    assert _continued_plan(state, wrong, WeightMap(), Allows()) is None  # not the tube standing there
