@@ -117,13 +117,14 @@ def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = N
         truth = cell.ground_truth()
         jobs = [json.loads(line) for line in cell.tube_log.read_text().splitlines() if '"record": "job"' in line]
     rack = truth["racks"][0]
+    last = jobs[-1] if jobs else {}
     out.update(success=bool(res["success"]), message=res["message"], n_moves=int(res["n_moves"]),
                n_replans=int(res["n_replans"]), faults=list(res["faults"] or []),
                arranged=goal_met_rows(rows_of(rack["state"]), GOAL) and not truth.get("loose_tubes"),
-               accounted=tubes_accounted(truth), planning_s=jobs[-1].get("planning_s", 0.0) if jobs else 0.0,
-               planning_ahead_s=jobs[-1].get("planning_ahead_s", 0.0) if jobs else 0.0,
-               recognising_s=jobs[-1].get("recognising_s", 0.0) if jobs else 0.0,
-               executing_s=jobs[-1].get("executing_s", 0.0) if jobs else 0.0)
+               accounted=tubes_accounted(truth), planning_s=last.get("planning_s", 0.0),
+               planning_ahead_s=last.get("planning_ahead_s", 0.0),
+               recognising_s=last.get("recognising_s", 0.0),
+               executing_s=last.get("executing_s", 0.0))
     return out
 
 

@@ -25,11 +25,12 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
-def make_cell_config(dst: Path) -> Path:
+def make_cell_config(dst: Path, overrides: dict[str, dict[str, dict[str, object]]] | None = None) -> Path:
     """Copy ``config/`` to ``dst`` with free EGM and CAN ports and the tube log beside it.
 
     Beside ``dst``, ``urdf/`` and ``models/`` link to the repository's (paths some configuration
-    gives relative to the folder that holds ``config/``). Returns ``dst``.
+    gives relative to the folder that holds ``config/``). ``overrides`` changes the copy,
+    ``{file: {section: {key: value}}}``. Returns ``dst``.
     """
     dst = Path(dst)
     shutil.copytree(REPO / "config", dst, dirs_exist_ok=True)
@@ -47,4 +48,9 @@ def make_cell_config(dst: Path) -> Path:
     arrange["arrange"]["tube_log"] = str(dst.parent / "tube_log.jsonl")
     arrange["arrange"]["captured_goals"] = str(dst.parent / "captured_goals.yaml")
     (dst / "arrange.yaml").write_text(yaml.safe_dump(arrange, sort_keys=False))
+    for name, sections in (overrides or {}).items():
+        raw = yaml.safe_load((dst / name).read_text()) or {}
+        for section, values in sections.items():
+            raw.setdefault(section, {}).update(values)
+        (dst / name).write_text(yaml.safe_dump(raw, sort_keys=False))
     return dst

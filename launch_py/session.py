@@ -65,13 +65,7 @@ class CellSession:
                  config: dict[str, dict[str, dict[str, object]]] | None = None) -> None:
         self.home = Path(home) if home is not None else Path(tempfile.mkdtemp(prefix="tube_cell_"))
         self.home.mkdir(parents=True, exist_ok=True)
-        self.config_dir = make_cell_config(self.home / "cell" / "config")
-        for name, sections in (config or {}).items():
-            path = self.config_dir / name
-            raw = yaml.safe_load(path.read_text()) or {}
-            for section, values in sections.items():
-                raw.setdefault(section, {}).update(values)
-            path.write_text(yaml.safe_dump(raw, sort_keys=False))
+        self.config_dir = make_cell_config(self.home / "cell" / "config", config)
         self.tube_log = self.config_dir.parent / "tube_log.jsonl"
         env = dict(os.environ if env is None else env)
         env.update(ROS_MASTER_URI=master_uri or f"http://127.0.0.1:{free_port()}", ROS_IP="127.0.0.1",

@@ -19,7 +19,7 @@ from __future__ import annotations
 import threading
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Mapping, Protocol, Sequence
 
 import yaml
@@ -491,8 +491,7 @@ class ArrangeJob:
             n_planned = len(moves) + (reply.more if ahead_mode else 0)
             ahead = (_PlanAhead(self._planner, obs, goals, request.arm_policy, tuple(moves))
                      if ahead_mode and reply.more > 0 and moves else None)
-            expected = dict(obs.racks)
-            before = obs  # the racks as the next move will find them
+            before = obs  # the racks as the next move will find them (what vision should see)
             interrupted = False
             k = 0
             try:
@@ -528,17 +527,16 @@ class ArrangeJob:
                     end = self._clock()
                     if out.success:
                         n_moves += 1
-                        expected = apply_move(expected, move)
                         try:
                             before = observation_after(before, (move,))
-                        except TubeError:  # only failure records use it; the racks are tracked above
-                            pass
+                        except TubeError:  # a plan that contradicts the racks: track the racks alone
+                            before = replace(before, racks=apply_move(before.racks, move))
                         self._log.move(MoveRecord(job_id, n_moves - 1, move.tube_type, move.from_hole,
                                                   move.to_hole, move.arm.value, start, end, "placed"))
                         if self._settings.verify_every_move:
                             self._progress("verify", k, n_planned, n_replans, "checking the move")
                             check = self._recognise(n_replans, n_tubes_start)
-                            if not (check.ok and dict(check.racks) == expected):
+                            if not (check.ok and dict(check.racks) == dict(before.racks)):
                                 faults.append("verify_mismatch")
                                 obs = check
                                 interrupted = True
@@ -552,7 +550,6 @@ class ArrangeJob:
                                               move.arm.value, start, end, outcome, out.fault, out.cause))
                     if outcome == "placed":  # released in its target; the arm failed rising from it
                         n_moves += 1
-                        expected = apply_move(expected, move)
                     if held_against_the_move(out.fault, out.failed_step):
                         # recorded in the state the move was tried in (its holes' neighbourhoods)
                         self._planner.report_failure(before, move, failure, out.cause)

@@ -397,3 +397,18 @@ def test_a_planner_that_raises_while_planning_ahead_does_not_hang_the_job(tmp_pa
     assert not report.success and report.n_moves == 1
     assert report.message == ("planning failed after 1 move(s): planning ahead raised RuntimeError: daemon bug; "
                               "stopped safely")
+
+
+def test_looking_after_every_move_catches_a_move_that_did_not_happen(tmp_path):
+    class Liar(Cell):  # reports the first move done but leaves the tube where it was
+        def execute(self, move, cancel):
+            if self.attempts == 0:
+                self.attempts += 1
+                return StepOutcome(True)
+            return super().execute(move, cancel)
+
+    cell = Liar({"main": START})
+    report = job(cell, TaskOnlyPlanner(), tmp_path, verify_every_move=True).run(ArrangeRequest(GOAL))
+    assert report.success, report.message
+    assert report.faults == ("verify_mismatch",) and report.n_replans == 1
+    assert goal_met(cell.racks, {"main": ("11..", "..22", "....")})
