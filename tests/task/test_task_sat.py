@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import pytest
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from tests.task.test_task_search import bfs_optimum, problem, replay, small_problems
 from tube_common.errors import TubeError
 from tube_planner_daemon.task import TaskMove, TaskState, TaskStatus, plan_lower_bound, plan_task
-from tube_planner_daemon.task.sat import SatPlanner
+from tube_planner_daemon.task.sat import HoldGoal, SatPlanner
 
 
 def moves_of(state: TaskState, pairs) -> list[TaskMove]:
@@ -114,3 +116,93 @@ def test_misuse_raises_with_the_reason():
     sat.close()
     with pytest.raises(TubeError, match="used after close"):
         sat.plan_within(1, deadline=far())
+
+
+def holds(state: TaskState, goal: HoldGoal) -> bool:
+    c = state.cells
+    return all(c[i] == t for i, t in goal.keep.items()) and (
+        not goal.any_of or any(c[i] == t for i, t in goal.any_of))
+
+
+def bfs_hold(state: TaskState, goal: HoldGoal, limit: int = 200_000) -> int | None:
+    """Fewest legal moves to a state that holds ``goal``, by breadth-first search; None if none."""
+    if holds(state, goal):
+        return 0
+    seen = {state}
+    queue = deque([(state, 0)])
+    while queue:
+        s, g = queue.popleft()
+        for m in s.legal_moves():
+            c = s.apply(m)
+            if c in seen:
+                continue
+            if holds(c, goal):
+                return g + 1
+            seen.add(c)
+            queue.append((c, g + 1))
+        assert len(seen) < limit, "brute force too large for a test"
+    return None
+
+
+@st.composite
+def hold_goals(draw):
+    """A small rack and a goal of held holes: holes of a state a random walk reaches (so most
+    goals are reachable), sometimes with a type that stands elsewhere (maybe unreachable)."""
+    p = draw(small_problems())
+    start = TaskState.from_problem(p)
+    s = start
+    for _ in range(draw(st.integers(0, 6))):
+        moves = s.legal_moves()
+        if not moves:
+            break
+        s = s.apply(draw(st.sampled_from(moves)))
+    full = [i for i, b in enumerate(s.cells) if b != ord(".") and s.layout.holes[i] is not None]
+    if not full:
+        return start, HoldGoal({})
+    keep = draw(st.lists(st.sampled_from(full), max_size=3, unique=True))
+    any_of = draw(st.lists(st.sampled_from(full), max_size=2, unique=True))
+    types = sorted({b for b in s.cells if b != ord(".")})
+    swap = draw(st.booleans())
+    pairs = tuple((i, draw(st.sampled_from(types)) if swap else s.cells[i]) for i in any_of)
+    return start, HoldGoal({i: s.cells[i] for i in keep}, pairs)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(hold_goals())
+def test_hold_goals_equal_brute_force(case):
+    start, goal = case
+    best = bfs_hold(start, goal)
+    horizon = 6 if best is None else max(best, 1)
+    with SatPlanner(start, horizon, goal=goal) as sat:
+        if best is None:
+            assert sat.plan_within(horizon, deadline=far()).exhausted
+            return
+        found = sat.plan_within(best, deadline=far())
+        assert found.pairs is not None and len(found.pairs) == best
+        assert holds(replay(start, moves_of(start, found.pairs)), goal)  # legal moves, goal held
+        if best > 0:
+            assert sat.plan_within(best - 1, deadline=far()).exhausted
+
+
+def test_hold_goal_keeps_filled_holes_and_fills_one_more():
+    # 1 2 . / 2 1 .: the 2 at (0,1) must end at (0,0), while a 1 ends at (1,2)
+    start = TaskState.from_problem(problem(("main", "12./21.", "***/***")))
+    lay = start.layout
+    hole = lambda r, c: (r + 1) * lay.stride + c + 1  # noqa: E731
+    goal = HoldGoal({hole(0, 0): ord("2")}, ((hole(1, 2), ord("1")),))
+    assert bfs_hold(start, goal) == 2
+    with SatPlanner(start, 4, goal=goal) as sat:
+        assert sat.plan_within(1, deadline=far()).exhausted
+        assert 2 <= len(sat.plan_within(4, deadline=far()).pairs) <= 4  # at most 4
+        found = sat.plan_within(2, deadline=far())
+        assert found.pairs is not None and len(found.pairs) == 2
+        assert holds(replay(start, moves_of(start, found.pairs)), goal)
+
+
+def test_hold_goal_misuse_and_absent_types():
+    start = TaskState.from_problem(problem(("main", "1.", ".1")))
+    with pytest.raises(TubeError, match="goal hole 0 is not a hole of the racks"):
+        SatPlanner(start, 2, goal=HoldGoal({0: ord("1")}))
+    lay = start.layout
+    with SatPlanner(start, 2, goal=HoldGoal({lay.stride + 1: ord("7")})) as sat:  # no tube of type 7
+        assert sat.plan_within(2, deadline=far()).exhausted

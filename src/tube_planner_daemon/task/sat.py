@@ -24,6 +24,12 @@ Redundant constraints that keep proofs short, each implied by every shortest pla
   this is a cardinality constraint (a totalizer), and the horizon is chosen per call by
   assumptions, so one solver answers T, T+1, ... and keeps what it learnt.
 
+With a :class:`HoldGoal` instead (``SatPlanner(start, T, goal=...)``) the last state must have
+given holes holding given types -- every hole of ``keep`` and at least one of ``any_of`` --
+and nothing else; the two goal-specific constraints above are left out (a sub-goal of a longer
+plan, e.g. one more hole of a final state filled while the ones filled before stay filled;
+``bench/probe_build_order.py``).
+
 An unsatisfiable formula proves that no plan of at most T moves exists; a model is decoded
 into a plan that the caller replays against the filters. Records of the weight map and
 grasp filters other than the simple filters are not encoded: the task planner uses this
@@ -35,6 +41,7 @@ from __future__ import annotations
 import itertools
 import time
 from dataclasses import dataclass
+from typing import Mapping
 
 from pysat.card import CardEnc, EncType, ITotalizer
 from pysat.solvers import Solver
@@ -42,7 +49,7 @@ from pysat.solvers import Solver
 from tube_common.errors import TubeError
 from tube_planner_daemon.task.state import TaskState, _bits, pattern_masks
 
-__all__ = ["BoundedAnswer", "SatPlanner"]
+__all__ = ["BoundedAnswer", "HoldGoal", "SatPlanner"]
 
 _EMPTY_B = ord(".")
 _CONFLICT_CHUNK = 2000  #: conflicts per solver call between two looks at the clock
@@ -63,18 +70,28 @@ class BoundedAnswer:
     conflicts: int
 
 
+@dataclass(frozen=True)
+class HoldGoal:
+    """A goal of held holes, instead of the problem's goal: in the last state every hole of
+    ``keep`` holds its type, and at least one ``(hole, type)`` of ``any_of`` holds (none: no
+    such condition). Holes are padded indices, types bytes (``ord("1")``)."""
+
+    keep: Mapping[int, int]
+    any_of: tuple[tuple[int, int], ...] = ()
+
+
 class SatPlanner:
     """One SAT encoding of a start state up to ``horizon`` moves; answers any smaller bound.
 
     Not thread-safe. Call :meth:`close` (or use it as a context manager) to free the solver.
     """
 
-    def __init__(self, start: TaskState, horizon: int) -> None:
+    def __init__(self, start: TaskState, horizon: int, goal: HoldGoal | None = None) -> None:
         if horizon < 1:
             raise TubeError(f"SAT planner: horizon {horizon} must be at least 1")
         lay = start.layout
         self.horizon = horizon
-        self.lower = start.misplaced()
+        self.lower = start.misplaced() if goal is None else 0
         self._holes = [i for i, hole in enumerate(lay.holes) if hole is not None]
         index = {i: n for n, i in enumerate(self._holes)}
         n_holes = len(self._holes)
@@ -162,8 +179,13 @@ class SatPlanner:
                 add([-occ[0][h]])
             for k, tb in enumerate(self._types):
                 add([ty[0][h][k]] if b == tb else [-ty[0][h][k]])
-            if b != _EMPTY_B and not admit[b] >> i & 1:
+            if goal is None and b != _EMPTY_B and not admit[b] >> i & 1:
                 add([src[t][h] for t in range(steps)])  # a misplaced tube must leave
+        self._total: ITotalizer | None = None
+        if goal is not None:
+            self._hold(goal, index, ty[steps], add)
+            self._solver = Solver(name="cadical195", bootstrap_with=clauses)
+            return
         # goal
         for h, i in enumerate(self._holes):
             for k, tb in enumerate(self._types):
@@ -184,7 +206,6 @@ class SatPlanner:
             add([noop[t], -src_ok, dst_ok, brk])
             waste += [not_fix, brk]
         slack_max = steps - self.lower
-        self._total: ITotalizer | None = None
         self._solver = Solver(name="cadical195", bootstrap_with=clauses)
         if slack_max < 0:
             self._solver.add_clause([])  # fewer steps than misplaced tubes: no plan
@@ -194,6 +215,21 @@ class SatPlanner:
             self._n_vars = self._total.top_id
             for c in self._total.cnf.clauses:
                 self._solver.add_clause(c)
+
+    def _hold(self, goal: HoldGoal, index: dict[int, int], last: list[list[int]], add) -> None:  # type: ignore[no-untyped-def]
+        """Clauses of a :class:`HoldGoal` over the last state ``last`` (hole -> type literals);
+        a hole off the racks raises TubeError, a type no tube has makes its condition false."""
+
+        def lit(i: int, tb: int) -> int | None:
+            if i not in index:
+                raise TubeError(f"SAT planner: goal hole {i} is not a hole of the racks")
+            return last[index[i]][self._types.index(tb)] if tb in self._types else None
+
+        for i, tb in goal.keep.items():
+            v = lit(i, tb)
+            add([v] if v is not None else [])
+        if goal.any_of:
+            add([v for v in (lit(i, tb) for i, tb in goal.any_of) if v is not None])
 
     def close(self) -> None:
         """Free the solver."""

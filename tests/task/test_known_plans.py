@@ -1,0 +1,54 @@
+"""Plans for crowded racks that the fast mode does not solve within its budget, kept as facts.
+
+``tests/task/data/plans_40/*.json`` holds plans found by ``bench/probe_build_order.py`` for
+40-tube racks of ``bench/task_planner.py`` (seed 3): each one is replayed here against the
+six filters and must reach the goal. They prove those racks feasible (docs/task_planner.md,
+round 9); the fast mode's 10 s budget does not find them.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import random
+import sys
+
+import pytest
+
+from tube_common.problem import Problem, RackProblem
+from tube_planner_daemon.task import TaskMove, TaskState, plan_lower_bound
+from tube_planner_daemon.task.state import is_legal
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+PLANS = sorted((ROOT / "tests" / "task" / "data" / "plans_40").glob("*.json"))
+
+
+def test_there_are_plans_to_check():
+    assert PLANS, "no stored plans"
+
+
+@pytest.mark.parametrize("path", PLANS, ids=lambda p: p.stem)
+def test_stored_plan_is_legal_and_reaches_the_goal(path):
+    data = json.loads(path.read_text())
+    problem = Problem(racks=(RackProblem("main", "rack_5x10", tuple(data["state"]), tuple(data["goal"])),))
+    state = TaskState.from_problem(problem)
+    moves = [TaskMove.from_dict(m) for m in data["moves"]]
+    assert len(moves) >= plan_lower_bound(state)
+    for m in moves:
+        assert is_legal(state, m), f"illegal move {m} in {state}"
+        state = state.apply(m)
+    assert state.is_solved()
+
+
+@pytest.mark.parametrize("path", PLANS, ids=lambda p: p.stem)
+def test_stored_problem_is_the_benchmark_instance(path):
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from task_planner import SHAPES, single_rack
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    data = json.loads(path.read_text())
+    rng = random.Random("3-single-40")
+    problems = [single_rack(40, SHAPES[i % 4], 2 + i % 3, rng) for i in range(12)]
+    rack = problems[data["instance"]].racks[0]
+    assert list(rack.state) == data["state"] and list(rack.goal) == data["goal"]
