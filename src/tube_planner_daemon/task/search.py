@@ -703,8 +703,12 @@ def _search_fast(
     within a budget): the shortest plan found, detours removed by :func:`_shorten`.
     Stage 2, only if every climb got stuck: one more deterministic climb whose guide counts
     the goal holes the misplaced tubes lack (:func:`.fill.fill_shortfall`) and which digs up
-    to :data:`_DEEP_DEPTH` moves deep on plateaus; if that gets stuck too,
-    :func:`_climb_escaping` from the stuck state with the fewest misplaced tubes (then the
+    to :data:`_DEEP_DEPTH` moves deep on plateaus. Stage 1b, if that gets stuck too on a
+    crowded rack (at least :data:`_BUILD_DENSITY` of the holes full), without weight-map records
+    and without a budget in expansions: :mod:`.build` fills a chosen final state hole by hole
+    (at most :data:`_BUILD_ATTEMPTS` attempts of :data:`_BUILD_ATTEMPT_S`, until
+    :data:`_BUILD_SHARE` of the time budget).
+    Then :func:`_climb_escaping` from the stuck state with the fewest misplaced tubes (then the
     smallest shortfall), within :data:`_ESCAPE_SHARE` of the time budget.
     The escapes try dig-out macro-moves first (:func:`_escape_by_digging`).
     Stage 2b, only if no plan yet: the focused search resumes (:data:`_FOCUSED_LATE_SHARE` of
@@ -799,6 +803,9 @@ def _search_fast(
         except _Budget:
             return budget_result()
         exp.fill_weight = _UNFILLABLE if exp.use_wm else 0
+    if best is None and stuck and budget < 0 and not exp.use_wm and _crowded(start):
+        # a crowded rack (build.py): fill a chosen final state hole by hole, within a share of the time
+        best = _built_plan(start, exp, deadline=t1 + _BUILD_SHARE * left_s)
     if best is None and stuck:
         # still stuck: from the stuck state nearest to the goal, escape
         # with bounded searches and climb on, within a share of the time budget
@@ -863,6 +870,31 @@ def _search_fast(
     proved = len(moves) <= bound
     elapsed = time.monotonic() - t0
     return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, proved, counts["expanded"], elapsed)
+
+
+_BUILD_DENSITY = 0.75  #: build.py runs on racks with at least this share of their holes full ...
+_BUILD_SHARE = 0.6  #: ... until this share of the time budget left after stage 0 ...
+_BUILD_ATTEMPT_S = 2.0  #: ... each attempt within this many seconds ...
+_BUILD_ATTEMPTS = 12  #: ... and at most this many attempts (three per sweep)
+
+
+def _crowded(start: TaskState) -> bool:
+    """True if at least :data:`_BUILD_DENSITY` of the holes hold a tube."""
+    lay = start.layout
+    return start.occupancy.bit_count() >= _BUILD_DENSITY * lay.real_mask.bit_count()
+
+
+def _built_plan(start: TaskState, exp: _Expander, *, deadline: float) -> list[tuple[int, int]] | None:
+    """Stage 1b of :func:`_search_fast` (:mod:`.build`): a plan that fills a chosen final state
+    hole by hole, or None; replayed against the filters."""
+    from tube_planner_daemon.task.build import plan_by_building
+
+    if deadline - time.monotonic() < 0.5:
+        return None
+    pairs = plan_by_building(start, deadline=deadline, attempt_s=_BUILD_ATTEMPT_S, max_attempts=_BUILD_ATTEMPTS)
+    if pairs is not None and not _valid_plan(start, exp, pairs):
+        raise TubeError("building a final state (build.py) gave a plan the simple filters reject")
+    return pairs
 
 
 _OPTIMAL_FAST_SHARE = 0.5  #: optimal mode: share of the budget for the default mode's search for a first plan

@@ -1,0 +1,222 @@
+"""Building a final state hole by hole: plans for crowded racks that hill-climbing cannot finish.
+
+At 40 tubes in 50 holes the climbs of :mod:`.search` fill goal regions greedily and end walled
+in: the last holes of a full region can only be filled in an order whose patterns are still
+open, and the empty holes have been used up elsewhere (``docs/task_planner.md``, rounds 7-9).
+This module chooses the end first and fills it in an order known to work:
+
+1. :func:`final_occupancy`: which holes end full, and with which type. Per type, the holes
+   admitting only it -- all of them if the type fills its region, else as many as it has
+   tubes, leaving empty the holes with the most neighbours of other regions (they open
+   patterns there; seeded noise varies the choice); types beyond their region take ``*``
+   holes.
+2. :func:`build_order`: the reverse of a peel of that occupancy (tubes removed one after
+   another, each pickable when removed) that always removes the accessible tube furthest
+   along a *sweep* (``down``: highest row first, so the top rows are built first). Peeling
+   is monotone (removing a tube only opens patterns), so a greedy peel finds an order
+   whenever one exists; an occupancy that does not peel can never be filled.
+3. :func:`build_attempt`: holes are *locked* one after another. Of the next ``window`` holes
+   of the order whose locking keeps the rest buildable (the rest of the final occupancy still
+   reverse-peels with the locked holes fixed, :func:`.fill.unfillable_mask`), one that holds
+   its type already is locked at once, unless that walls in a tube that is not locked (the
+   present occupancy must peel with the locked holes fixed); otherwise SAT
+   (:class:`.sat.HoldGoal`) finds the fewest moves, up to the largest horizon, after which
+   every locked hole holds its type again and one of the window's holes holds its own.
+   An attempt that ends with at most :data:`_ENDGAME_LEFT` tubes misplaced asks SAT for the
+   whole rest (the problem's own goal) within :data:`_ENDGAME_MOVES` moves.
+4. :func:`plan_by_building`: attempts over the four sweeps, then the next seed, each within
+   its own time, until one reaches the goal, the deadline passes or a number of attempts failed.
+
+It is incomplete (a failed attempt proves nothing) and its plans are long (on the 40-tube
+benchmark racks about 4x the misplaced count before the caller removes detours), so the fast
+mode runs it only on crowded racks once every hill-climb got stuck, and only without
+weight-map records (the SAT encoding does not hold them).
+"""
+
+from __future__ import annotations
+
+import random
+import time
+from typing import Callable
+
+from tube_planner_daemon.task.fill import unfillable_mask
+from tube_planner_daemon.task.state import RackLayout, TaskState, _bits, accessible_mask, occupancy_and_right
+
+__all__ = ["SWEEPS", "build_attempt", "build_order", "final_occupancy", "plan_by_building", "sweep_key"]
+
+_EMPTY_B = ord(".")
+SWEEPS = ("down", "up", "right", "left")  #: build directions, in the order attempts take them
+_WINDOW = 5  #: lock candidates: the next this many holes of the build order that keep the rest buildable
+_HORIZONS = (6, 9, 12, 14)  #: SAT sub-goals: horizons tried in turn (the fewest moves within the largest)
+_MAX_MOVES = 400  #: an attempt stops beyond this many moves
+_ENDGAME_LEFT = 6  #: an attempt stopped with at most this many tubes misplaced asks SAT for the rest ...
+_ENDGAME_MOVES = 12  #: ... within this many moves
+_ENDGAME_S = 1.0  #: ... and this many seconds (at most)
+
+Pairs = list[tuple[int, int]]
+
+
+def final_occupancy(lay: RackLayout, cells: bytes, rng: random.Random) -> tuple[int, dict[int, int]]:
+    """``(bitboard of the holes that end full, type byte per such hole)`` for the tubes of
+    ``cells`` (step 1 of the module docstring)."""
+    counts: dict[int, int] = {}
+    for b in cells:
+        if b != _EMPTY_B:
+            counts[b] = counts.get(b, 0) + 1
+    star = lay.real_mask
+    for t in counts:
+        star &= lay.admit[t]
+    s = lay.stride
+    ftype: dict[int, int] = {}
+    overflow: list[int] = []
+    for t, n in sorted(counts.items()):
+        only = lay.admit[t] & ~star & lay.real_mask
+
+        def foreign(h: int, only: int = only) -> float:
+            near = sum(1 for dr in (-1, 0, 1) for dc in (-1, 0, 1)
+                       if (dr or dc) and lay.holes[h + dr * s + dc] is not None and not only >> (h + dr * s + dc) & 1)
+            return near + 3 * rng.random()
+
+        holes = sorted(_bits(only), key=foreign)  # the holes next to other regions stay empty first
+        for h in holes[:n]:
+            ftype[h] = t
+        overflow += [t] * max(0, n - len(holes))
+    stars = list(_bits(star))
+    rng.shuffle(stars)
+    for t, h in zip(overflow, stars):
+        ftype[h] = t
+    return sum(1 << h for h in ftype), ftype
+
+
+def sweep_key(lay: RackLayout, sweep: str) -> Callable[[int], tuple[int, int]]:
+    """Sort key of padded holes along a sweep (one of :data:`SWEEPS`); the build order peels the
+    largest first, so the holes it builds first are those of the smallest key."""
+    if sweep not in SWEEPS:
+        raise ValueError(f"unknown sweep {sweep!r}; one of {', '.join(SWEEPS)}")
+    stride = lay.stride
+
+    def key(h: int) -> tuple[int, int]:
+        r, c = divmod(h, stride)
+        return {"down": (r, c), "up": (-r, c), "right": (c, r), "left": (-c, r)}[sweep]
+
+    return key
+
+
+def build_order(lay: RackLayout, final: int, key: Callable[[int], tuple[int, int]]) -> list[int] | None:
+    """The holes of ``final`` in an order in which they can be filled one after another (each
+    open when the holes after it are still empty): the reverse of the peel that removes the
+    accessible tube of the largest ``key`` first. None if ``final`` does not peel."""
+    occ, peel = final, []
+    while occ:
+        acc = accessible_mask(lay, occ) & occ
+        if not acc:
+            return None
+        h = max(_bits(acc), key=key)
+        peel.append(h)
+        occ &= ~(1 << h)
+    return peel[::-1]
+
+
+def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, window: int = _WINDOW,
+                  horizons: tuple[int, ...] = _HORIZONS) -> tuple[Pairs, str]:
+    """One attempt (steps 1-3 of the module docstring): ``(moves as padded (src, dst), outcome)``;
+    the outcome is ``"solved"`` when the moves reach the goal, else why the attempt stopped."""
+    from tube_planner_daemon.task.sat import HoldGoal, SatPlanner  # pysat is loaded only when needed
+
+    lay = start.layout
+    rng = random.Random(seed)
+    for _ in range(50):
+        final, ftype = final_occupancy(lay, start.cells, rng)
+        order = build_order(lay, final, sweep_key(lay, sweep))
+        if order is not None:
+            break
+    else:
+        return [], "no final occupancy can be filled in any order"
+    cells = bytearray(start.cells)
+    locked: dict[int, int] = {}
+    lmask = 0
+    pairs: Pairs = []
+    walled: set[int] = set()  # hold their type but would wall a tube in; forgotten at the next lock
+    while True:
+        occ, right = occupancy_and_right(lay, bytes(cells))
+        left = (occ & ~right).bit_count()
+        if not left:
+            return pairs, "solved"
+        if time.monotonic() > deadline:
+            return _endgame(start, cells, pairs, f"out of time, {left} misplaced, {len(locked)} locked", deadline)
+        if len(pairs) > _MAX_MOVES:
+            return pairs, f"over {_MAX_MOVES} moves, {left} misplaced, {len(locked)} locked"
+        candidates = []
+        for h in order:
+            hb = 1 << h
+            if not lmask & hb and unfillable_mask(lay, lmask | hb, final & ~(lmask | hb)) == 0:
+                candidates.append(h)
+                if len(candidates) >= window:
+                    break
+        for h in candidates:
+            if cells[h] == ftype[h] and h not in walled:
+                hb = 1 << h
+                if unfillable_mask(lay, lmask | hb, occ & ~(lmask | hb)) == 0:
+                    locked[h] = ftype[h]
+                    lmask |= hb
+                    walled.clear()
+                    break
+                walled.add(h)
+        else:
+            want = tuple((h, ftype[h]) for h in candidates if h not in walled)
+            if not want:
+                why = f"every candidate hole walls a tube in, {left} misplaced, {len(locked)} locked"
+                return _endgame(start, cells, pairs, why, deadline)
+            found = None
+            low = 1
+            for horizon in horizons:  # every smaller bound refuted first: the fewest moves
+                with SatPlanner(TaskState(lay, bytes(cells)), horizon, goal=HoldGoal(dict(locked), want)) as sat:
+                    for moves in range(low, horizon + 1):
+                        answer = sat.plan_within(moves, deadline=deadline)
+                        if not answer.exhausted:
+                            found = answer.pairs
+                            break
+                low = horizon + 1
+                if found is not None or time.monotonic() > deadline:
+                    break
+            if found is None:
+                why = (f"out of time, {left} misplaced, {len(locked)} locked" if time.monotonic() > deadline
+                       else f"no sub-plan within {horizons[-1]} moves, {left} misplaced, {len(locked)} locked")
+                return _endgame(start, cells, pairs, why, deadline)
+            for s, d in found:
+                cells[d], cells[s] = cells[s], _EMPTY_B
+            pairs += found
+
+
+def _endgame(start: TaskState, cells: bytearray, pairs: Pairs, why: str, deadline: float) -> tuple[Pairs, str]:
+    """Where an attempt stopped with at most :data:`_ENDGAME_LEFT` tubes misplaced: the whole
+    rest by SAT (the problem's own goal), within :data:`_ENDGAME_MOVES` moves."""
+    from tube_planner_daemon.task.sat import SatPlanner
+
+    here = TaskState(start.layout, bytes(cells))
+    if not 0 < here.misplaced() <= _ENDGAME_LEFT:
+        return pairs, why
+    with SatPlanner(here, _ENDGAME_MOVES) as sat:
+        answer = sat.plan_within(_ENDGAME_MOVES, deadline=min(deadline, time.monotonic() + _ENDGAME_S))
+    if answer.pairs is None:
+        return pairs, f"{why}; the rest within {_ENDGAME_MOVES} moves by SAT: {'no' if answer.exhausted else 'undecided'}"
+    return pairs + list(answer.pairs), "solved"
+
+
+def plan_by_building(start: TaskState, *, deadline: float, attempt_s: float, max_attempts: int | None = None,
+                     log: Callable[[int, str, int, Pairs, str, float], None] | None = None) -> Pairs | None:
+    """Attempts (:func:`build_attempt`) over :data:`SWEEPS` in turn, then the next seed, each
+    within ``attempt_s``, until one reaches the goal (its moves), ``deadline`` passes or
+    ``max_attempts`` failed (None). ``log(k, sweep, seed, moves, outcome, seconds)`` is called
+    after each attempt."""
+    k = 0
+    while time.monotonic() < deadline and (max_attempts is None or k < max_attempts):
+        sweep, seed = SWEEPS[k % len(SWEEPS)], k // len(SWEEPS)
+        t = time.monotonic()
+        pairs, outcome = build_attempt(start, seed, sweep, deadline=min(deadline, t + attempt_s))
+        if log is not None:
+            log(k, sweep, seed, pairs, outcome, time.monotonic() - t)
+        if outcome == "solved":
+            return pairs
+        k += 1
+    return None

@@ -1,0 +1,105 @@
+"""Tests of tube_planner_daemon.task.build: a chosen final state filled hole by hole."""
+
+from __future__ import annotations
+
+import random
+import time
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import tube_planner_daemon.task.search as search
+from tests.task.test_task_search import problem, replay, small_problems
+from tube_planner_daemon.task import TaskMove, TaskState, TaskStatus, accessible_mask, plan_task
+from tube_planner_daemon.task.build import (SWEEPS, build_attempt, build_order, final_occupancy, plan_by_building,
+                                            sweep_key)
+from tube_planner_daemon.task.state import _bits
+
+# bench/task_planner.py, seed 3, 40 tubes, instance 5 (alternating columns, 4 types, 39 tubes):
+# the climbs get stuck; building finds a plan in its second attempt
+RACK_40 = (
+    "main",
+    "133312443./411.12.31./2..2.22434/.434431323/22422.14..",
+    "1234123412/1234123412/1234123412/1234123412/1234123412",
+)
+
+
+def moves_of(state: TaskState, pairs) -> list[TaskMove]:
+    lay, cells, out = state.layout, bytearray(state.cells), []
+    for s, d in pairs:
+        out.append(TaskMove(chr(cells[s]), lay.holes[s], lay.holes[d]))
+        cells[d], cells[s] = cells[s], ord(".")
+    return out
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(small_problems(max_rows=4, max_cols=5), st.integers(0, 3), st.sampled_from(SWEEPS))
+def test_final_occupancy_fits_the_goal_and_its_order_fills_it(p, seed, sweep):
+    start = TaskState.from_problem(p)
+    lay = start.layout
+    final, ftype = final_occupancy(lay, start.cells, random.Random(seed))
+    assert final == sum(1 << h for h in ftype) and final & ~lay.real_mask == 0
+    have = sorted(b for b in start.cells if b != ord("."))
+    assert sorted(ftype.values()) == have  # one final hole per tube
+    assert all(lay.admit[t] >> h & 1 for h, t in ftype.items())  # every final hole admits its type
+    order = build_order(lay, final, sweep_key(lay, sweep))
+    if order is None:
+        return
+    assert sorted(order) == sorted(_bits(final))
+    occ = 0
+    for h in order:  # each hole can be filled when only the ones before it are full
+        assert accessible_mask(lay, occ) >> h & 1
+        occ |= 1 << h
+
+
+def test_a_full_rack_that_does_not_peel_has_no_order():
+    start = TaskState.from_problem(problem(("main", "1111/1111/1111/1111", "1111/1111/1111/1111")))
+    lay = start.layout
+    final, _ = final_occupancy(lay, start.cells, random.Random(0))
+    assert final == lay.real_mask
+    assert build_order(lay, final, sweep_key(lay, "down")) is None  # only the corners ever open
+    pairs, outcome = build_attempt(start, 0, "down", deadline=time.monotonic() + 10)
+    assert pairs == [] and outcome == "no final occupancy can be filled in any order"
+
+
+def test_unknown_sweep_is_misuse():
+    lay = TaskState.from_problem(problem(("main", "1.", ".."))).layout
+    with pytest.raises(ValueError, match="unknown sweep 'sideways'"):
+        sweep_key(lay, "sideways")
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(small_problems(max_rows=3, max_cols=4), st.integers(0, 2), st.sampled_from(SWEEPS))
+def test_an_attempt_that_says_solved_reaches_the_goal_by_legal_moves(p, seed, sweep):
+    start = TaskState.from_problem(p)
+    pairs, outcome = build_attempt(start, seed, sweep, deadline=time.monotonic() + 20)
+    end = replay(start, moves_of(start, pairs))  # every move legal, solved or not
+    assert end.is_solved() == (outcome == "solved")
+
+
+def test_building_plans_a_crowded_rack_the_climbs_cannot():
+    start = TaskState.from_problem(problem(RACK_40))
+    assert start.occupancy.bit_count() == 39 and start.misplaced() == 25
+    log = []
+    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30,
+                             log=lambda *entry: log.append(entry))
+    assert pairs is not None
+    assert replay(start, moves_of(start, pairs)).is_solved()
+    assert [(k, sweep, seed) for k, sweep, seed, *_ in log] == [(0, "down", 0), (1, "up", 0)]
+    assert log[-1][4] == "solved" and log[0][4] != "solved"
+
+
+def test_fast_mode_plans_the_crowded_rack_by_building(monkeypatch):
+    # generous attempts and budget, so the machine's load does not decide the outcome
+    monkeypatch.setattr(search, "_BUILD_ATTEMPT_S", 30.0)
+    p = problem(RACK_40)
+    start = TaskState.from_problem(p)
+    res = plan_task(p, timeout_s=40)
+    assert res.status is TaskStatus.SOLVED
+    assert replay(start, res.moves).is_solved()
+    assert res.n_moves > 2 * res.lower_bound  # long, as building plans are
+    # without the stage 10 s end in a timeout (300 s did too, docs/task_planner.md round 8)
+    monkeypatch.setattr(search, "_BUILD_DENSITY", 1.1)
+    short = plan_task(p, timeout_s=10)
+    assert short.status is TaskStatus.TIMEOUT
