@@ -10,8 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import tube_planner_daemon.task.search as search
+from tests.task.test_task_sat import moves_of
 from tests.task.test_task_search import problem, replay, small_problems
-from tube_planner_daemon.task import TaskMove, TaskState, TaskStatus, accessible_mask, plan_task
+from tube_planner_daemon.task import TaskState, TaskStatus, accessible_mask, plan_task
 from tube_planner_daemon.task.build import (SWEEPS, build_attempt, build_order, final_occupancy, plan_by_building,
                                             sweep_key)
 from tube_planner_daemon.task.state import _bits
@@ -23,14 +24,6 @@ RACK_40 = (
     "133312443./411.12.31./2..2.22434/.434431323/22422.14..",
     "1234123412/1234123412/1234123412/1234123412/1234123412",
 )
-
-
-def moves_of(state: TaskState, pairs) -> list[TaskMove]:
-    lay, cells, out = state.layout, bytearray(state.cells), []
-    for s, d in pairs:
-        out.append(TaskMove(chr(cells[s]), lay.holes[s], lay.holes[d]))
-        cells[d], cells[s] = cells[s], ord(".")
-    return out
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from collections import deque
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -124,24 +123,9 @@ def holds(state: TaskState, goal: HoldGoal) -> bool:
         not goal.any_of or any(c[i] == t for i, t in goal.any_of))
 
 
-def bfs_hold(state: TaskState, goal: HoldGoal, limit: int = 200_000) -> int | None:
+def bfs_hold(state: TaskState, goal: HoldGoal) -> int | None:
     """Fewest legal moves to a state that holds ``goal``, by breadth-first search; None if none."""
-    if holds(state, goal):
-        return 0
-    seen = {state}
-    queue = deque([(state, 0)])
-    while queue:
-        s, g = queue.popleft()
-        for m in s.legal_moves():
-            c = s.apply(m)
-            if c in seen:
-                continue
-            if holds(c, goal):
-                return g + 1
-            seen.add(c)
-            queue.append((c, g + 1))
-        assert len(seen) < limit, "brute force too large for a test"
-    return None
+    return bfs_optimum(state, done=lambda s: holds(s, goal))
 
 
 @st.composite

@@ -18,9 +18,11 @@ def problem(*racks: tuple[str, str, str]) -> Problem:
     return Problem(racks=tuple(RackProblem(n, None, tuple(s.split("/")), tuple(g.split("/"))) for n, s, g in racks))
 
 
-def bfs_optimum(state: TaskState, limit: int = 200_000) -> int | None:
-    """Shortest plan length by breadth-first search over legal moves; None if unreachable."""
-    if state.is_solved():
+def bfs_optimum(state: TaskState, limit: int = 200_000, done=None) -> int | None:
+    """Shortest plan length by breadth-first search over legal moves; None if unreachable.
+    ``done(state)`` is the goal test (default: solved)."""
+    done = done or TaskState.is_solved
+    if done(state):
         return 0
     seen = {state}
     queue = deque([(state, 0)])
@@ -30,7 +32,7 @@ def bfs_optimum(state: TaskState, limit: int = 200_000) -> int | None:
             c = s.apply(m)
             if c in seen:
                 continue
-            if c.is_solved():
+            if done(c):
                 return g + 1
             seen.add(c)
             queue.append((c, g + 1))
