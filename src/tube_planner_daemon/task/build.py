@@ -193,6 +193,8 @@ def _endgame(start: TaskState, cells: bytearray, pairs: Pairs, why: str, deadlin
     rest by SAT (the problem's own goal), within :data:`_ENDGAME_MOVES` moves."""
     from tube_planner_daemon.task.sat import SatPlanner
 
+    if time.monotonic() > deadline:
+        return pairs, why
     here = TaskState(start.layout, bytes(cells))
     if not 0 < here.misplaced() <= _ENDGAME_LEFT:
         return pairs, why

@@ -27,8 +27,8 @@ Redundant constraints that keep proofs short, each implied by every shortest pla
 With a :class:`HoldGoal` instead (``SatPlanner(start, T, goal=...)``) the last state must have
 given holes holding given types -- every hole of ``keep`` and at least one of ``any_of`` --
 and nothing else; the two goal-specific constraints above are left out (a sub-goal of a longer
-plan, e.g. one more hole of a final state filled while the ones filled before stay filled;
-``bench/probe_build_order.py``).
+plan, e.g. one more hole of a final state filled while the ones filled before stay filled:
+:mod:`.build`).
 
 An unsatisfiable formula proves that no plan of at most T moves exists; a model is decoded
 into a plan that the caller replays against the filters. Records of the weight map and

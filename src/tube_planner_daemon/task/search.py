@@ -703,7 +703,7 @@ def _search_fast(
     within a budget): the shortest plan found, detours removed by :func:`_shorten`.
     Stage 2, only if every climb got stuck: one more deterministic climb whose guide counts
     the goal holes the misplaced tubes lack (:func:`.fill.fill_shortfall`) and which digs up
-    to :data:`_DEEP_DEPTH` moves deep on plateaus. Stage 1b, if that gets stuck too on a
+    to :data:`_DEEP_DEPTH` moves deep on plateaus. Stage 2a, if that gets stuck too on a
     crowded rack (at least :data:`_BUILD_DENSITY` of the holes full), without weight-map records
     and without a budget in expansions: :mod:`.build` fills a chosen final state hole by hole
     (at most :data:`_BUILD_ATTEMPTS` attempts of :data:`_BUILD_ATTEMPT_S`, until
@@ -885,7 +885,7 @@ def _crowded(start: TaskState) -> bool:
 
 
 def _built_plan(start: TaskState, exp: _Expander, *, deadline: float) -> list[tuple[int, int]] | None:
-    """Stage 1b of :func:`_search_fast` (:mod:`.build`): a plan that fills a chosen final state
+    """Stage 2a of :func:`_search_fast` (:mod:`.build`): a plan that fills a chosen final state
     hole by hole, or None; replayed against the filters."""
     from tube_planner_daemon.task.build import plan_by_building
 
