@@ -22,13 +22,14 @@ This module chooses the end first and fills it in an order known to work:
    present occupancy must peel with the locked holes fixed); otherwise SAT
    (:class:`.sat.HoldGoal`) finds the fewest moves, up to the largest horizon, after which
    every locked hole holds its type again and one of the window's holes holds its own.
-   An attempt that ends with at most :data:`_ENDGAME_LEFT` tubes misplaced asks SAT for the
-   whole rest (the problem's own goal) within :data:`_ENDGAME_MOVES` moves.
+   An attempt that stops before its time is up with at most :data:`_ENDGAME_LEFT` tubes
+   misplaced asks SAT for the whole rest (the problem's own goal) within :data:`_ENDGAME_MOVES`
+   moves.
 4. :func:`plan_by_building`: attempts over the four sweeps, then the next seed, each within
    its own time, until one reaches the goal, the deadline passes or a number of attempts failed.
 
 It is incomplete (a failed attempt proves nothing) and its plans are long (on the 40-tube
-benchmark racks about 4x the misplaced count before the caller removes detours), so the fast
+benchmark racks 4-6x the misplaced count before the caller removes detours), so the fast
 mode runs it only on crowded racks once every hill-climb got stuck, and only without
 weight-map records (the SAT encoding does not hold them).
 """
@@ -94,12 +95,13 @@ def sweep_key(lay: RackLayout, sweep: str) -> Callable[[int], tuple[int, int]]:
     if sweep not in SWEEPS:
         raise ValueError(f"unknown sweep {sweep!r}; one of {', '.join(SWEEPS)}")
     stride = lay.stride
-
-    def key(h: int) -> tuple[int, int]:
-        r, c = divmod(h, stride)
-        return {"down": (r, c), "up": (-r, c), "right": (c, r), "left": (-c, r)}[sweep]
-
-    return key
+    if sweep == "down":
+        return lambda h: divmod(h, stride)
+    if sweep == "up":
+        return lambda h: (-(h // stride), h % stride)
+    if sweep == "right":
+        return lambda h: (h % stride, h // stride)
+    return lambda h: (-(h % stride), h // stride)
 
 
 def build_order(lay: RackLayout, final: int, key: Callable[[int], tuple[int, int]]) -> list[int] | None:
@@ -143,7 +145,7 @@ def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, w
         if not left:
             return pairs, "solved"
         if time.monotonic() > deadline:
-            return _endgame(start, cells, pairs, f"out of time, {left} misplaced, {len(locked)} locked", deadline)
+            return pairs, f"out of time, {left} misplaced, {len(locked)} locked"
         if len(pairs) > _MAX_MOVES:
             return pairs, f"over {_MAX_MOVES} moves, {left} misplaced, {len(locked)} locked"
         candidates = []
@@ -180,8 +182,9 @@ def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, w
                 if found is not None or time.monotonic() > deadline:
                     break
             if found is None:
-                why = (f"out of time, {left} misplaced, {len(locked)} locked" if time.monotonic() > deadline
-                       else f"no sub-plan within {horizons[-1]} moves, {left} misplaced, {len(locked)} locked")
+                if time.monotonic() > deadline:
+                    return pairs, f"out of time, {left} misplaced, {len(locked)} locked"
+                why = f"no sub-plan within {horizons[-1]} moves, {left} misplaced, {len(locked)} locked"
                 return _endgame(start, cells, pairs, why, deadline)
             for s, d in found:
                 cells[d], cells[s] = cells[s], _EMPTY_B
@@ -189,8 +192,8 @@ def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, w
 
 
 def _endgame(start: TaskState, cells: bytearray, pairs: Pairs, why: str, deadline: float) -> tuple[Pairs, str]:
-    """Where an attempt stopped with at most :data:`_ENDGAME_LEFT` tubes misplaced: the whole
-    rest by SAT (the problem's own goal), within :data:`_ENDGAME_MOVES` moves."""
+    """Where an attempt stopped, before its time was up, with at most :data:`_ENDGAME_LEFT` tubes
+    misplaced: the whole rest by SAT (the problem's own goal), within :data:`_ENDGAME_MOVES` moves."""
     from tube_planner_daemon.task.sat import SatPlanner
 
     if time.monotonic() > deadline:
