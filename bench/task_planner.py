@@ -3,7 +3,8 @@
 Instances: 5x10 racks with 2-4 tube types, goal patterns of four shapes (column blocks,
 alternating columns, row bands, column blocks mixed with ``*``) and 6 to 45 tubes placed
 at random; and two-rack separations (a 5x10 source rack whose goal keeps type 1, an empty
-5x10 target rack whose goal takes the other types). Per size: solved %, median and p95
+5x10 target rack whose goal takes the other types); and the single racks again with an empty
+5x10 buffer rack beside them (goal ``.`` everywhere: for temporary placements only). Per size: solved %, median and p95
 time, median ``n_moves / lower_bound``, median ``n_moves`` over the strong admissible bound
 (``plan_lower_bound``: misplaced tubes plus the right tubes every plan must move), optimal %
 (proved), and the failures; "solved % of the rest" counts only the instances not proved
@@ -113,9 +114,19 @@ def separation(n_tubes: int, n_types: int, rng: random.Random) -> Problem:
     return Problem(racks=(source, target))
 
 
+def with_buffer(problem: Problem) -> Problem:
+    """``problem`` and an empty 5x10 buffer rack beside it (goal ``.`` everywhere: no tube may
+    end there), for temporary placements (``tube_planner_daemon.task.buffer``)."""
+    empty = ("." * COLS,) * ROWS
+    return Problem(racks=(*problem.racks, RackProblem("buffer", "rack_5x10", empty, empty)))
+
+
 def _pct(values: list[float], q: float) -> float:
     values = sorted(values)
     return values[min(len(values) - 1, int(round(q * (len(values) - 1))))]
+
+
+LABELS = {"single": "5x10", "separation": "5x10 -> new 5x10", "buffer": "5x10 + empty buffer 5x10"}
 
 
 def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: bool, kinds: list[str]) -> list[str]:
@@ -128,15 +139,20 @@ def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: b
     ]
     for kind in kinds:
         for size in sizes:
-            rng = random.Random(f"{seed}-{kind}-{size}")
+            # the buffer rows plan the single rows' racks, with an empty buffer rack beside them
+            rng = random.Random(f"{seed}-{'single' if kind == 'buffer' else kind}-{size}")
             times, ratios, strong = [], [], []
             solved = infeasible = timeouts = proved = 0
             for i in range(per_size):
                 n_types = 2 + i % 3
-                if kind == "single":
+                if kind in ("single", "buffer"):
                     problem = single_rack(size, SHAPES[i % len(SHAPES)], n_types, rng)
-                else:
+                    if kind == "buffer":
+                        problem = with_buffer(problem)
+                elif kind == "separation":
                     problem = separation(size, 2 + i % 2, rng)
+                else:
+                    raise SystemExit(f"unknown kind {kind!r}; one of {', '.join(LABELS)}")
                 t0 = time.perf_counter()
                 res = plan_task(problem, optimal=optimal, timeout_s=timeout_s)
                 times.append(time.perf_counter() - t0)
@@ -156,7 +172,7 @@ def run(sizes: list[int], per_size: int, seed: int, timeout_s: float, optimal: b
             ratio_max = f"{max(ratios):.3f}" if ratios else "-"
             strong_med = f"{statistics.median(strong):.3f}" if strong else "-"
             lines.append(
-                f"| {'5x10' if kind == 'single' else '5x10 -> new 5x10'} | {size} | {per_size} "
+                f"| {LABELS[kind]} | {size} | {per_size} "
                 f"| {100 * solved / per_size:.0f} | {infeasible} "
                 f"| {(f'{100 * solved / (per_size - infeasible):.0f}') if per_size > infeasible else '-'} | {timeouts} "
                 f"| {statistics.median(times):.3f} | {_pct(times, 0.95):.3f} | {ratio_med} | {ratio_max} | {strong_med} "
@@ -270,7 +286,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--timeout", type=float, default=10.0, help="per-instance budget [s]")
     ap.add_argument("--optimal", action="store_true", help="benchmark the --optimal mode")
-    ap.add_argument("--kinds", default="single,separation", help="single and/or separation")
+    ap.add_argument("--kinds", default="single,separation,buffer",
+                    help="single, separation and/or buffer (the single racks with an empty buffer rack)")
     ap.add_argument("--replan", type=int, default=0, metavar="N",
                     help="only the re-planning benchmark with weight-map records, on N scenes")
     args = ap.parse_args(argv)

@@ -46,7 +46,7 @@ import time
 from typing import TYPE_CHECKING, Any, Mapping
 
 from tube_common.errors import ProblemFormatError, TubeError
-from tube_common.problem import Problem
+from tube_common.problem import Problem, RackProblem
 from tube_planner_daemon.task.bounds import plan_lower_bound
 from tube_planner_daemon.task.dig import dig_out
 from tube_planner_daemon.task.fill import end_fill_problem, fill_shortfall
@@ -699,6 +699,10 @@ def _search_fast(
     weight map's records) for :data:`_FOCUSED_SHARE` of the budget; a plan at the admissible
     bound is returned at once, any other plan is the one the stages below must beat (the first
     climb is abandoned once it is as long). The stages below run as with the budget left.
+    Stage -1, if the problem has an empty buffer rack (goal ``.`` everywhere), no weight-map
+    records and no budget in expansions (:func:`_with_buffer_rack`): the other racks alone
+    first, then a plan through the buffer (:mod:`.buffer`); the shorter is the result if the
+    racks alone had a plan, else the plan through the buffer is the plan to beat after stage 0.
     Stage 1 (:func:`_hill_climb`, then up to :data:`_RESTARTS` seeded, randomised restarts
     within a budget): the shortest plan found, detours removed by :func:`_shorten`.
     Stage 2, only if every climb got stuck: one more deterministic climb whose guide counts
@@ -727,6 +731,13 @@ def _search_fast(
     if lb == 0:
         return TaskPlanResult(TaskStatus.SOLVED, "", (), 0, 0, True, 0, time.monotonic() - t0)
     counts = {"expanded": 0, "best": lb}
+    buffered = None
+    if not exp.use_wm and budget < 0:
+        # an empty buffer rack (buffer.py): the other racks alone first, then a plan through it
+        early = _with_buffer_rack(start, exp, w, t0, timeout_s)
+        if isinstance(early, TaskPlanResult):
+            return early
+        buffered = early
 
     def tick() -> None:
         counts["expanded"] += 1
@@ -757,6 +768,13 @@ def _search_fast(
     if have is not None and len(have) <= bound:
         return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, have), len(have), lb, True,
                               counts["expanded"], time.monotonic() - t0)
+    if buffered is not None and (have is None or len(have) > bound):
+        # the plan through the buffer rack (buffer.py, above), for the stages below to beat
+        if have is None or len(buffered) < len(have):
+            have = buffered
+            if len(have) <= bound:
+                return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, have), len(have), lb, True,
+                                      counts["expanded"], time.monotonic() - t0)
     # the stages below run as with the budget that is left
     t1 = time.monotonic()
     left_s = max(0.0, timeout_s - (t1 - t0))
@@ -876,6 +894,61 @@ _BUILD_DENSITY = 0.75  #: build.py runs on racks with at least this share of the
 _BUILD_SHARE = 0.8  #: ... until this share of the time budget left after stage 0 ...
 _BUILD_ATTEMPT_S = 2.0  #: ... each attempt within this many seconds ...
 _BUILD_ATTEMPTS = 12  #: ... and at most this many attempts (three per sweep)
+
+
+_BUFFER_TRIES = 12  #: buffer.py: plans built (sweeps in turn, then the next seed); the shortest is kept
+_ALONE_SHARE = 0.4  #: with a buffer rack: share of the budget for the other racks planned alone
+
+
+def _with_buffer_rack(start: TaskState, exp: _Expander, w: float, t0: float,
+                      timeout_s: float) -> TaskPlanResult | list[tuple[int, int]] | None:
+    """Stage -1 of :func:`_search_fast`, for problems with an empty buffer rack (a rack whose
+    goal is ``.`` everywhere, :func:`.buffer.buffer_slots`) and without weight-map records.
+
+    The other racks are planned alone first, within :data:`_ALONE_SHARE` of the budget: the
+    buffer is not needed where they suffice (filter patterns never cross racks, so their plan
+    is legal with the buffer beside them), and the search is several times faster on half the
+    holes. Then :func:`_buffered_plan`. The shorter of the two, if the racks alone had one, is
+    the result; else the plan through the buffer (None if there is none) is returned for the
+    stages of :func:`_search_fast` to beat. Without a buffer rack: None at once.
+    """
+    from tube_planner_daemon.task.buffer import buffer_slots
+
+    slots = buffer_slots(start)
+    if not slots:
+        return None
+    lay = start.layout
+    buffers = {lay.rack_of[i] for i in slots}
+    rows = start.to_rows()
+    alone = Problem(racks=tuple(RackProblem(n, None, rows[n], lay.goals[k]) for k, n in enumerate(lay.names)
+                                if k not in buffers))
+    sub = TaskState.from_problem(alone)
+    res = _search_fast(sub, WeightMap(), w=w, t0=time.monotonic(), timeout_s=_ALONE_SHARE * timeout_s,
+                       max_expanded=None)
+    buffered = _buffered_plan(start, exp)
+    if not res.solved:
+        return buffered
+    pairs = [(lay.index(m.src), lay.index(m.dst)) for m in res.moves]
+    if buffered is not None and len(buffered) < len(pairs):
+        pairs = buffered
+    lb = start.misplaced()
+    # optimal only at the misplaced count: a proof for the racks alone may not hold with the buffer
+    return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, pairs), len(pairs), lb, len(pairs) == lb,
+                          res.expanded, time.monotonic() - t0)
+
+
+def _buffered_plan(start: TaskState, exp: _Expander) -> list[tuple[int, int]] | None:
+    """Stage 0a of :func:`_search_fast` (:mod:`.buffer`): with an empty buffer rack, the shortest
+    of :data:`_BUFFER_TRIES` plans through it, detours removed, or None; replayed against the
+    filters."""
+    from tube_planner_daemon.task.buffer import plan_with_buffer_best
+
+    pairs = plan_with_buffer_best(start, tries=_BUFFER_TRIES)
+    if pairs is None:
+        return None
+    if not _valid_plan(start, exp, pairs):
+        raise TubeError("a plan through the buffer rack (buffer.py) was rejected by the simple filters")
+    return _shorten(start, exp, pairs)
 
 
 def _crowded(start: TaskState) -> bool:
