@@ -138,3 +138,15 @@ def test_fast_mode_solves_crowded_racks_with_a_buffer(instance):
     assert res.n_moves >= res.lower_bound
     buffer_holes = {h for h in start.layout.holes if h is not None and h.rack == "buffer"}
     assert any(m.dst in buffer_holes for m in res.moves)  # 40 tubes in 50 holes: it needs the buffer
+
+
+def test_a_crowded_timeout_says_a_buffer_would_help():
+    crowded = benchmark_racks()[2]
+    alone = Problem(racks=crowded.racks[:1])
+    res = plan_task(alone, max_expanded=300)
+    assert res.status is TaskStatus.TIMEOUT
+    assert res.reason.endswith("; 40 of 50 holes are full: an empty buffer rack beside it (goal '.' in every "
+                               "hole) gives room for temporary placements"), res.reason
+    for quiet in (crowded, problem(("main", "21/..", "12/.."))):  # a buffer already; a loose rack
+        res = plan_task(quiet, max_expanded=1)
+        assert res.status is TaskStatus.TIMEOUT and "buffer" not in res.reason, res.reason

@@ -753,7 +753,8 @@ def _search_fast(
             what = f"{timeout_s:g} s ({counts['expanded']} states expanded)"
         return TaskPlanResult(
             TaskStatus.TIMEOUT,
-            f"no plan within {what}; the best state reached leaves {counts['best']} of {lb} tubes misplaced",
+            f"no plan within {what}; the best state reached leaves {counts['best']} of {lb} tubes misplaced"
+            f"{_buffer_hint(start)}",
             (), 0, lb, False, min(counts["expanded"], budget) if budget >= 0 else counts["expanded"],
             time.monotonic() - t0,
         )
@@ -949,6 +950,17 @@ def _buffered_plan(start: TaskState, exp: _Expander) -> list[tuple[int, int]] | 
     if not _valid_plan(start, exp, pairs):
         raise TubeError("a plan through the buffer rack (buffer.py) was rejected by the simple filters")
     return _shorten(start, exp, pairs)
+
+
+def _buffer_hint(start: TaskState) -> str:
+    """For a timeout's reason: on a crowded rack without a buffer rack, that one would help."""
+    from tube_planner_daemon.task.buffer import buffer_slots
+
+    if not _crowded(start) or buffer_slots(start):
+        return ""
+    full, holes = start.occupancy.bit_count(), start.layout.real_mask.bit_count()
+    return (f"; {full} of {holes} holes are full: an empty buffer rack beside it (goal '.' in every hole) "
+            f"gives room for temporary placements")
 
 
 def _crowded(start: TaskState) -> bool:
