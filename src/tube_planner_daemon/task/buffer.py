@@ -23,21 +23,23 @@ racks it accepts:
 
 Invariant: the unlocked tubes outside the buffer can all be picked one after another with the
 locked ones standing (:func:`.fill.unfillable_mask`); it holds at the start when no tube is
-frozen, and is kept by unloading what a lock would wall in. So digging always ends, and the
-attempt fails only when the buffer is full. Plans move each tube at most twice (to the buffer
-and back): at most twice the number of tubes, before the caller removes detours.
+frozen, and is kept by unloading what a lock would wall in. So digging always ends, and with a
+slot for every tube the plan is always built, each tube moved at most twice (to the buffer and
+back). With fewer slots, a tube that finds the buffer full is *parked* in an open hole of its
+own rack away from the hole being worked on (preferring one that ends with its type, then one
+filled late); placed where a pattern is open it can be picked again, so the invariant holds.
+The attempt fails only when no such hole is open, or after a bound on the moves.
 """
 
 from __future__ import annotations
 
-import random
 from tube_common.errors import TubeError
-from tube_planner_daemon.task.build import SWEEPS, build_order, final_occupancy, sweep_key
+from tube_planner_daemon.task.build import NO_FINAL, SWEEPS, final_with_order
 from tube_planner_daemon.task.fill import unfillable_mask
 from tube_planner_daemon.task.frozen import frozen_mask
 from tube_planner_daemon.task.state import TaskState, _bits, accessible_mask, pattern_masks
 
-__all__ = ["buffer_slots", "plan_with_buffer"]
+__all__ = ["buffer_slots", "plan_with_buffer", "plan_with_buffer_best"]
 
 _EMPTY_B = ord(".")
 Pairs = list[tuple[int, int]]
@@ -85,14 +87,10 @@ def plan_with_buffer(start: TaskState, *, seed: int = 0, sweep: str = "down") ->
     occ = start.occupancy
     if frozen_mask(lay, occ & main):
         return [], _FROZEN
-    rng = random.Random(seed)
-    for _ in range(50):
-        final, ftype = final_occupancy(lay, start.cells, rng)
-        order = build_order(lay, final, sweep_key(lay, sweep))
-        if order is not None:
-            break
-    else:
-        return [], "no final occupancy can be filled in any order"
+    chosen = final_with_order(start, seed, sweep)
+    if chosen is None:
+        return [], NO_FINAL
+    _, ftype, order = chosen
 
     cells = bytearray(start.cells)
     free = sorted(slots, reverse=True)  # free slots, the lowest index last (taken first)

@@ -43,7 +43,8 @@ from typing import Callable
 from tube_planner_daemon.task.fill import unfillable_mask
 from tube_planner_daemon.task.state import RackLayout, TaskState, _bits, accessible_mask, occupancy_and_right
 
-__all__ = ["SWEEPS", "build_attempt", "build_order", "final_occupancy", "plan_by_building", "sweep_key"]
+__all__ = ["NO_FINAL", "SWEEPS", "build_attempt", "build_order", "final_occupancy", "final_with_order",
+           "plan_by_building", "sweep_key"]
 
 _EMPTY_B = ord(".")
 SWEEPS = ("down", "up", "right", "left")  #: build directions, in the order attempts take them
@@ -119,6 +120,24 @@ def build_order(lay: RackLayout, final: int, key: Callable[[int], tuple[int, int
     return peel[::-1]
 
 
+NO_FINAL = "no final occupancy can be filled in any order"  #: outcome when :func:`final_with_order` finds none
+
+
+def final_with_order(start: TaskState, seed: int, sweep: str,
+                     tries: int = 50) -> tuple[int, dict[int, int], list[int]] | None:
+    """``(final occupancy, type per final hole, build order)`` for ``start``: the first of
+    ``tries`` final occupancies (:func:`final_occupancy`, seeded) that has a build order along
+    ``sweep`` (:func:`build_order`); None if none has."""
+    lay = start.layout
+    rng = random.Random(seed)
+    for _ in range(tries):
+        final, ftype = final_occupancy(lay, start.cells, rng)
+        order = build_order(lay, final, sweep_key(lay, sweep))
+        if order is not None:
+            return final, ftype, order
+    return None
+
+
 def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, window: int = _WINDOW,
                   horizons: tuple[int, ...] = _HORIZONS) -> tuple[Pairs, str]:
     """One attempt (steps 1-3 of the module docstring): ``(moves as padded (src, dst), outcome)``;
@@ -126,14 +145,10 @@ def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, w
     from tube_planner_daemon.task.sat import HoldGoal, SatPlanner  # pysat is loaded only when needed
 
     lay = start.layout
-    rng = random.Random(seed)
-    for _ in range(50):
-        final, ftype = final_occupancy(lay, start.cells, rng)
-        order = build_order(lay, final, sweep_key(lay, sweep))
-        if order is not None:
-            break
-    else:
-        return [], "no final occupancy can be filled in any order"
+    chosen = final_with_order(start, seed, sweep)
+    if chosen is None:
+        return [], NO_FINAL
+    final, ftype, order = chosen
     cells = bytearray(start.cells)
     locked: dict[int, int] = {}
     lmask = 0
