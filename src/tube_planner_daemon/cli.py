@@ -53,6 +53,9 @@ def _parser() -> _Parser:
     p = _Parser(
         prog=PROG,
         description="Plan which tube to move where so that every tube ends where its goal admits it.",
+        epilog="A rack whose goal is '.' in every hole and which is empty is a buffer: room for temporary "
+               "placements. Racks 40 of 50 full may need one; the planner uses it only where the other "
+               "racks alone have no plan.",
     )
     p.add_argument("problem", nargs="?", metavar="PROBLEM", help="problem file (YAML or JSON)")
     p.add_argument("--json", action="store_true", help="print the plan as JSON")

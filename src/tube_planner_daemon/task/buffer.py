@@ -56,7 +56,7 @@ def buffer_slots(start: TaskState) -> tuple[int, ...]:
     tube and that are empty), in index order; empty if there is no buffer rack."""
     lay = start.layout
     slots: list[int] = []
-    for k, (rows, cols) in enumerate(lay.shapes):
+    for k in range(len(lay.shapes)):
         holes = [i for i, hole in enumerate(lay.holes) if hole is not None and lay.rack_of[i] == k]
         if any(start.cells[i] != _EMPTY_B for i in holes):
             continue

@@ -939,9 +939,9 @@ def _with_buffer_rack(start: TaskState, exp: _Expander, w: float, t0: float,
 
 
 def _buffered_plan(start: TaskState, exp: _Expander) -> list[tuple[int, int]] | None:
-    """Stage 0a of :func:`_search_fast` (:mod:`.buffer`): with an empty buffer rack, the shortest
-    of :data:`_BUFFER_TRIES` plans through it, detours removed, or None; replayed against the
-    filters."""
+    """For :func:`_with_buffer_rack` (:mod:`.buffer`): with an empty buffer rack, the shortest of
+    :data:`_BUFFER_TRIES` plans through it, replayed against the filters, detours removed; or
+    None."""
     from tube_planner_daemon.task.buffer import plan_with_buffer_best
 
     pairs = plan_with_buffer_best(start, tries=_BUFFER_TRIES)
