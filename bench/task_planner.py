@@ -2,12 +2,12 @@
 
 Instances: 5x10 racks with 2-4 tube types, goal patterns of four shapes (column blocks,
 alternating columns, row bands, column blocks mixed with ``*``) and 6 to 45 tubes placed
-at random; and two-rack separations (a 5x10 source rack whose goal keeps type 1, an empty
-5x10 target rack whose goal takes the other types); and the single racks again with an empty
-5x10 buffer rack beside them (goal ``.`` everywhere: for temporary placements only). Per size: solved %, median and p95
-time, median ``n_moves / lower_bound``, median ``n_moves`` over the strong admissible bound
-(``plan_lower_bound``: misplaced tubes plus the right tubes every plan must move), optimal %
-(proved), and the failures; "solved % of the rest" counts only the instances not proved
+at random; two-rack separations (a 5x10 source rack whose goal keeps type 1, an empty 5x10
+target rack whose goal takes the other types); and the single racks again, with an empty 5x10
+buffer rack beside them (goal ``.`` everywhere: temporary placements only). Per size:
+solved %, median and p95 time, median ``n_moves / lower_bound``, median ``n_moves`` over the
+strong admissible bound (``plan_lower_bound``: misplaced tubes plus the right tubes every plan
+must move), optimal % (proved), and the failures; "solved % of the rest" counts only the instances not proved
 infeasible (feasible or unknown).
 
 Re-planning with a weight map (``--replan N``): N scenes like the combined planner's benchmark
