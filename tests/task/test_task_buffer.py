@@ -11,24 +11,16 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from tests.task.test_task_sat import moves_of
 from tests.task.test_task_search import problem, replay
 from tube_common.problem import Problem, RackProblem
-from tube_planner_daemon.task import TaskMove, TaskState, TaskStatus, plan_task
+from tube_planner_daemon.task import TaskState, TaskStatus, plan_task
 from tube_planner_daemon.task.buffer import buffer_slots, plan_with_buffer, plan_with_buffer_best
 from tube_planner_daemon.task.frozen import frozen_mask
 from tube_planner_daemon.task.search import capacity_problem
 from tube_planner_daemon.task.state import pattern_masks
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def moves_of(state: TaskState, pairs) -> list[TaskMove]:
-    lay, out = state.layout, []
-    for s, d in pairs:
-        m = TaskMove(chr(state.cells[s]), lay.holes[s], lay.holes[d])
-        out.append(m)
-        state = state.apply(m)
-    return out
 
 
 def buffered(main_state: str, main_goal: str, buffer_shape: tuple[int, int]) -> TaskState:
