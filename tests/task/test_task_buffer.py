@@ -142,3 +142,23 @@ def test_a_crowded_timeout_says_a_buffer_would_help():
     for quiet in (crowded, problem(("main", "21/..", "12/.."))):  # a buffer already; a loose rack
         res = plan_task(quiet, max_expanded=1)
         assert res.status is TaskStatus.TIMEOUT and "buffer" not in res.reason, res.reason
+
+
+def test_a_crowded_rack_without_a_plan_says_a_buffer_may_give_one():
+    """45-tube instance 6: the racks alone have no plan (the search space is exhausted), with an
+    empty buffer rack beside them one is found."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from task_planner import SHAPES, single_rack, with_buffer
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    rng = random.Random("3-single-45")
+    alone = [single_rack(45, SHAPES[i % 4], 2 + i % 3, rng) for i in range(7)][6]
+    res = plan_task(alone, timeout_s=10.0)
+    assert res.status is TaskStatus.INFEASIBLE
+    assert res.reason.startswith("no sequence of legal moves reaches the goal")
+    assert res.reason.endswith("holes are full: with an empty buffer rack beside it (goal '.' in every hole) "
+                               "a plan may exist"), res.reason
+    res = plan_task(with_buffer(alone), timeout_s=10.0)
+    assert res.status is TaskStatus.SOLVED, res.reason
+    assert replay(TaskState.from_problem(with_buffer(alone)), res.moves).is_solved()

@@ -346,7 +346,8 @@ def _search(
         if use_wm:
             why += f" while avoiding the {len(wm)} recorded failures"
         return TaskPlanResult(
-            TaskStatus.INFEASIBLE, f"{why} ({expanded} states explored)", (), 0, lb, False, expanded, elapsed
+            TaskStatus.INFEASIBLE, f"{why} ({expanded} states explored){_buffer_hint(start, may=True)}", (), 0, lb,
+            False, expanded, elapsed
         )
     # rebuild the plan
     pairs = [goal_last]
@@ -878,7 +879,8 @@ def _search_fast(
         if exp.use_wm:
             why += f" while avoiding the {len(wm)} recorded failures"
         return TaskPlanResult(
-            TaskStatus.INFEASIBLE, f"{why} ({counts['expanded']} states explored)", (), 0, lb, False,
+            TaskStatus.INFEASIBLE, f"{why} ({counts['expanded']} states explored){_buffer_hint(start, may=True)}",
+            (), 0, lb, False,
             counts["expanded"], elapsed,
         )
     if len(pairs) > bound:
@@ -952,13 +954,18 @@ def _buffered_plan(start: TaskState, exp: _Expander) -> list[tuple[int, int]] | 
     return _shorten(start, exp, pairs)
 
 
-def _buffer_hint(start: TaskState) -> str:
-    """For a timeout's reason: on a crowded rack without a buffer rack, that one would help."""
+def _buffer_hint(start: TaskState, may: bool = False) -> str:
+    """For the reason of a timeout (or, ``may``, of an exhausted search: the racks alone have no
+    plan, with more room one may exist): on a crowded rack without a buffer rack, that one would
+    help."""
     from tube_planner_daemon.task.buffer import buffer_slots
 
     if not _crowded(start) or buffer_slots(start):
         return ""
     full, holes = start.occupancy.bit_count(), start.layout.real_mask.bit_count()
+    if may:
+        return (f"; {full} of {holes} holes are full: with an empty buffer rack beside it (goal '.' in every "
+                f"hole) a plan may exist")
     return (f"; {full} of {holes} holes are full: an empty buffer rack beside it (goal '.' in every hole) "
             f"gives room for temporary placements")
 
