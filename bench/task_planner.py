@@ -7,8 +7,8 @@ target rack whose goal takes the other types); and the single racks again, with 
 buffer rack beside them (goal ``.`` everywhere: temporary placements only). Per size:
 solved %, median and p95 time, median ``n_moves / lower_bound``, median ``n_moves`` over the
 strong admissible bound (``plan_lower_bound``: misplaced tubes plus the right tubes every plan
-must move), optimal % (proved), and the failures; "solved % of the rest" counts only the instances not proved
-infeasible (feasible or unknown).
+must move), optimal % (proved), and the failures; "solved % of the rest" counts only the
+instances not proved infeasible (feasible or unknown).
 
 Re-planning with a weight map (``--replan N``): N scenes like the combined planner's benchmark
 (one 5x10 rack, 10-25 tubes of three types with heights 100 / 75 / 90 mm, goal ``111.222.33``

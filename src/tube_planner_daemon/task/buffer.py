@@ -33,6 +33,8 @@ The attempt fails only when no such hole is open, or after a bound on the moves.
 
 from __future__ import annotations
 
+import heapq
+
 from tube_common.errors import TubeError
 from tube_planner_daemon.task.build import NO_FINAL, SWEEPS, final_with_order
 from tube_planner_daemon.task.fill import unfillable_mask
@@ -47,15 +49,16 @@ _NO_BUFFER = "no empty buffer rack (a rack whose goal is '.' everywhere)"
 _FROZEN = "some tubes outside the buffer can never move"
 
 
-class _BufferFull(Exception):
-    """No free slot left (internal)."""
+class _Stop(Exception):
+    """The attempt stops: the buffer is full and no hole is open for parking, or the moves are
+    over the bound (internal; the message says which)."""
 
 
-def buffer_slots(start: TaskState) -> tuple[int, ...]:
-    """Padded indices of the slots of the buffer racks of ``start`` (racks whose goal admits no
-    tube and that are empty), in index order; empty if there is no buffer rack."""
+def _buffers(start: TaskState) -> tuple[tuple[int, ...], int]:
+    """``(slots in index order, bitboard of every hole of the buffer racks)`` of ``start``."""
     lay = start.layout
     slots: list[int] = []
+    mask = 0
     for k in range(len(lay.shapes)):
         holes = [i for i, hole in enumerate(lay.holes) if hole is not None and lay.rack_of[i] == k]
         if any(start.cells[i] != _EMPTY_B for i in holes):
@@ -65,35 +68,66 @@ def buffer_slots(start: TaskState) -> tuple[int, ...]:
         by_row = [i for i in holes if lay.holes[i].row % 2 == 0]  # type: ignore[union-attr]
         by_col = [i for i in holes if lay.holes[i].col % 2 == 0]  # type: ignore[union-attr]
         slots += by_row if len(by_row) >= len(by_col) else by_col
-    return tuple(sorted(slots))
+        mask |= sum(1 << i for i in holes)
+    return tuple(sorted(slots)), mask
+
+
+def buffer_slots(start: TaskState) -> tuple[int, ...]:
+    """Padded indices of the slots of the buffer racks of ``start`` (racks whose goal admits no
+    tube and that are empty), in index order; empty if there is no buffer rack."""
+    return _buffers(start)[0]
 
 
 def plan_with_buffer(start: TaskState, *, seed: int = 0, sweep: str = "down") -> tuple[Pairs, str]:
     """One plan through the buffer racks (module docstring): ``(moves as padded (src, dst),
     outcome)``; the outcome is ``"solved"`` when the moves reach the goal, else why none was
     built (no buffer rack, a frozen tube, no final state that can be filled, the buffer full)."""
-    lay = start.layout
-    slots = buffer_slots(start)
+    slots, buffer_mask = _buffers(start)
+    why = _refusal(start, slots, buffer_mask)
+    if why is not None:
+        return [], why
+    return _plan(start, slots, buffer_mask, seed, sweep)
+
+
+def plan_with_buffer_best(start: TaskState, *, tries: int = 8) -> Pairs | None:
+    """The shortest of :func:`plan_with_buffer` over ``tries`` (sweep, seed) pairs, or None if
+    none was built (at once if there is no buffer rack or a tube is frozen)."""
+    slots, buffer_mask = _buffers(start)
+    why = _refusal(start, slots, buffer_mask)
+    if why is not None:
+        return [] if why == "solved" else None
+    best: Pairs | None = None
+    for k in range(tries):
+        pairs, outcome = _plan(start, slots, buffer_mask, k // len(SWEEPS), SWEEPS[k % len(SWEEPS)])
+        if outcome == "solved" and (best is None or len(pairs) < len(best)):
+            best = pairs
+    return best
+
+
+def _refusal(start: TaskState, slots: tuple[int, ...], buffer_mask: int) -> str | None:
+    """Why no plan through the buffer is built, whatever the seed (``"solved"``: nothing to
+    do); None if one can be tried."""
     if not slots:
-        return [], _NO_BUFFER
+        return _NO_BUFFER
     if not start.misplaced():
-        return [], "solved"
-    buffer_mask = 0
-    for k in {lay.rack_of[s] for s in slots}:
-        for i, hole in enumerate(lay.holes):
-            if hole is not None and lay.rack_of[i] == k:
-                buffer_mask |= 1 << i
+        return "solved"
+    if frozen_mask(start.layout, start.occupancy & ~buffer_mask):
+        return _FROZEN
+    return None
+
+
+def _plan(start: TaskState, slots: tuple[int, ...], buffer_mask: int, seed: int, sweep: str) -> tuple[Pairs, str]:
+    """:func:`plan_with_buffer` once the buffer is known and the rack accepted (:func:`_refusal`)."""
+    lay = start.layout
     main = lay.real_mask & ~buffer_mask
     occ = start.occupancy
-    if frozen_mask(lay, occ & main):
-        return [], _FROZEN
     chosen = final_with_order(start, seed, sweep)
     if chosen is None:
         return [], NO_FINAL
     _, ftype, order = chosen
 
     cells = bytearray(start.cells)
-    free = sorted(slots, reverse=True)  # free slots, the lowest index last (taken first)
+    free = list(slots)  # a heap of the free slots: the lowest index is taken first
     pairs: Pairs = []
     state = {"occ": occ, "locked": 0, "protect": 0}
     max_moves = 6 * occ.bit_count()  # parking could shuffle tubes back and forth: a bound
@@ -103,8 +137,7 @@ def plan_with_buffer(start: TaskState, *, seed: int = 0, sweep: str = "down") ->
         state["occ"] = state["occ"] & ~(1 << s) | 1 << d
         pairs.append((s, d))
         if buffer_mask >> s & 1:
-            free.append(s)
-            free.sort(reverse=True)
+            heapq.heappush(free, s)
 
     place_of = {h: n for n, h in enumerate(order)}
     late = len(order)  # holes that end empty: parking there blocks no fill but patterns
@@ -114,14 +147,14 @@ def plan_with_buffer(start: TaskState, *, seed: int = 0, sweep: str = "down") ->
         away from the work (:data:`state` ``protect``), preferring a hole that ends with its
         type, then one filled late."""
         if len(pairs) > max_moves:
-            raise _BufferFull
+            raise _Stop(f"over {max_moves} moves")
         if free:
-            move(s, free.pop())
+            move(s, heapq.heappop(free))
             return
         o = state["occ"] & ~(1 << s)
         spots = accessible_mask(lay, o) & main & ~o & ~(1 << s) & ~state["protect"]
         if not spots:
-            raise _BufferFull
+            raise _Stop(f"the buffer is full ({len(slots)} slots) after {len(pairs)} moves")
         k = cells[s]
         move(s, max(_bits(spots), key=lambda d: (ftype.get(d) == k, place_of.get(d, late), -d)))
 
@@ -153,7 +186,7 @@ def plan_with_buffer(start: TaskState, *, seed: int = 0, sweep: str = "down") ->
             here = mask & state["occ"]
             now = here & pickable()
             if now:
-                to_buffer(nearest(now, now))
+                to_buffer(next(_bits(now)))
             else:
                 dig(next(_bits(here)))
 
@@ -191,25 +224,12 @@ def plan_with_buffer(start: TaskState, *, seed: int = 0, sweep: str = "down") ->
                 dig(src)
             move(src, h)
             state["locked"] |= hb
-    except _BufferFull:
-        return pairs, f"the buffer is full ({len(slots)} slots) after {len(pairs)} moves"
+    except _Stop as stop:
+        return pairs, str(stop)
     done = TaskState(lay, bytes(cells))
     if done.misplaced():
         raise TubeError(f"buffer plan: {done.misplaced()} tubes misplaced after the fill order")
     return pairs, "solved"
-
-
-def plan_with_buffer_best(start: TaskState, *, tries: int = 8) -> Pairs | None:
-    """The shortest of :func:`plan_with_buffer` over ``tries`` (sweep, seed) pairs, or None if
-    none was built (at once if there is no buffer rack or a tube is frozen)."""
-    best: Pairs | None = None
-    for k in range(tries):
-        pairs, outcome = plan_with_buffer(start, seed=k // len(SWEEPS), sweep=SWEEPS[k % len(SWEEPS)])
-        if outcome in (_NO_BUFFER, _FROZEN):
-            return None
-        if outcome == "solved" and (best is None or len(pairs) < len(best)):
-            best = pairs
-    return best
 
 
 def _cheapest_pattern(lay, h: int, occ: int, locked: int) -> int:  # type: ignore[no-untyped-def]

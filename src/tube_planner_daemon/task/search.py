@@ -767,16 +767,11 @@ def _search_fast(
     have, n = _focused_plan(focused, start, exp, timeout_s=_FOCUSED_SHARE * timeout_s,  # 0: stage 0 off
                             max_expanded=None if budget < 0 else max(1, int(_FOCUSED_SHARE * budget)))
     counts["expanded"] += n
+    if buffered is not None and (have is None or len(buffered) < len(have)):
+        have = buffered  # the plan through the buffer rack (buffer.py, above), for the stages below to beat
     if have is not None and len(have) <= bound:
         return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, have), len(have), lb, True,
                               counts["expanded"], time.monotonic() - t0)
-    if buffered is not None and (have is None or len(have) > bound):
-        # the plan through the buffer rack (buffer.py, above), for the stages below to beat
-        if have is None or len(buffered) < len(have):
-            have = buffered
-            if len(have) <= bound:
-                return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, have), len(have), lb, True,
-                                      counts["expanded"], time.monotonic() - t0)
     # the stages below run as with the budget that is left
     t1 = time.monotonic()
     left_s = max(0.0, timeout_s - (t1 - t0))
