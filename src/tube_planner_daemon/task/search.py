@@ -882,6 +882,8 @@ def _search_fast(
         pairs = _shorten(start, exp, pairs)
     if len(pairs) > bound:
         pairs = _refine(start, exp, pairs, bound, counts, deadline=deadline, budget=budget, t0=t1, timeout_s=left_s)
+    if len(pairs) >= _POLISH_RATIO * bound and not exp.use_wm and budget < 0:
+        pairs = _polished(start, exp, pairs, deadline=min(deadline, time.monotonic() + _POLISH_SHARE * timeout_s))
     moves = _plan_moves(start, pairs)
     proved = len(moves) <= bound
     elapsed = time.monotonic() - t0
@@ -982,6 +984,22 @@ def _built_plan(start: TaskState, exp: _Expander, *, deadline: float) -> list[tu
     if pairs is not None and not _valid_plan(start, exp, pairs):
         raise TubeError("building a final state (build.py) gave a plan the simple filters reject")
     return pairs
+
+
+_POLISH_RATIO = 1.3  #: plans at least this many times the admissible bound are polished by SAT (polish.py) ...
+_POLISH_SHARE = 0.4  #: ... for at most this share of the time budget
+
+
+def _polished(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]], *,
+              deadline: float) -> list[tuple[int, int]]:
+    """The last step of :func:`_search_fast` on long plans (:mod:`.polish`): windows of the plan
+    replaced by shorter ones that SAT finds, until ``deadline``; replayed against the filters."""
+    from tube_planner_daemon.task.polish import polish_plan
+
+    polished, _ = polish_plan(start, pairs, deadline=deadline)
+    if not _valid_plan(start, exp, polished):
+        raise TubeError("polishing a plan by SAT (polish.py) gave a plan the simple filters reject")
+    return polished
 
 
 _OPTIMAL_FAST_SHARE = 0.5  #: optimal mode: share of the budget for the default mode's search for a first plan
