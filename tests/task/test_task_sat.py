@@ -118,9 +118,12 @@ def test_misuse_raises_with_the_reason():
 
 
 def holds(state: TaskState, goal: HoldGoal) -> bool:
-    c = state.cells
-    return all(c[i] == t for i, t in goal.keep.items()) and (
-        not goal.any_of or any(c[i] == t for i, t in goal.any_of))
+    c, lay = state.cells, state.layout
+    rest_ok = not goal.admitted or all(
+        c[i] == ord(".") or lay.admit[c[i]] >> i & 1
+        for i, hole in enumerate(lay.holes) if hole is not None and i not in goal.keep and i not in goal.empty)
+    return all(c[i] == t for i, t in goal.keep.items()) and all(c[i] == ord(".") for i in goal.empty) and (
+        not goal.any_of or any(c[i] == t for i, t in goal.any_of)) and rest_ok
 
 
 def bfs_hold(state: TaskState, goal: HoldGoal) -> int | None:
@@ -148,10 +151,15 @@ def hold_goals(draw):
     types = sorted({b for b in s.cells if b != ord(".")})
     swap = draw(st.booleans())
     pairs = tuple((i, draw(st.sampled_from(types)) if swap else s.cells[i]) for i in any_of)
-    return start, HoldGoal({i: s.cells[i] for i in keep}, pairs)
+    holes = [i for i, hole in enumerate(s.layout.holes) if hole is not None and i not in keep]
+    empty = [i for i in holes if s.cells[i] == ord(".")]
+    pool = holes if draw(st.booleans()) else empty  # any holes (maybe unreachable), or holes empty there
+    empty = draw(st.lists(st.sampled_from(pool), max_size=2, unique=True)) if pool else []
+    # empty holes and the problem's goal elsewhere: as polish.py's windows ask
+    return start, HoldGoal({i: s.cells[i] for i in keep}, pairs, empty=frozenset(empty), admitted=draw(st.booleans()))
 
 
-@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(hold_goals())
 def test_hold_goals_equal_brute_force(case):
     start, goal = case

@@ -2,24 +2,30 @@
 
 The fast mode's plans on crowded racks make detours that its own refinement (climbs from cut
 points, detour removal by replay) does not find: 35 tubes in 50 holes, 1.9x the misplaced
-count (``docs/task_planner.md``, round 11). A window of ``k`` consecutive moves goes from one
-state of the plan to another; :class:`.sat.SatPlanner` answers "the same end state in fewer
-moves?" exactly (a :class:`.sat.HoldGoal` of every full hole with its type; tubes of one type
-are alike, so any tube of the right type will do), and a shorter answer is spliced in. The
-last window may end in *any* state that reaches the goal (the problem's own goal), which is
-freer. Windows slide along the plan; after a splice the next window starts half a window
-earlier, since the shorter plan may open a shortcut across the seam.
+count (``docs/task_planner.md``, round 11). A window of ``k`` consecutive moves goes from
+state ``i`` of the plan to state ``j``; :class:`.sat.SatPlanner` answers "fewer moves from state
+``i`` to a state from which the rest of the plan still works?" exactly, and a shorter answer is
+spliced in. The rest of the plan still works from any state that agrees with state ``j`` on
+the holes it depends on: its sources, destinations and the holes of their filter patterns
+(each of its moves then sees what it saw before, and every other hole keeps its contents to
+the end), provided every other hole holds nothing its goal does not admit
+(:class:`.sat.HoldGoal` with ``keep``, ``empty`` and ``admitted``). For the last window that is
+any state that reaches the goal. Windows slide along the plan; after a splice the next
+window starts half a window earlier, since the shorter plan may open a shortcut across the
+seam.
 
 Every answer is legal by the encoding (the simple filters; records of the weight map are not
 encoded, so the caller does not polish plans made with records) and the caller replays the
-plan. A query undecided within its time is skipped: the plan is never longer than before.
+plan. A question undecided within its time is skipped: the plan is never longer than before.
 """
 
 from __future__ import annotations
 
 import time
+from functools import reduce
+from operator import or_
 
-from tube_planner_daemon.task.state import TaskState
+from tube_planner_daemon.task.state import TaskState, pattern_masks
 
 __all__ = ["polish_plan"]
 
@@ -57,26 +63,28 @@ def _pass(start: TaskState, pairs: Pairs, k: int, deadline: float, query_s: floa
     from tube_planner_daemon.task.sat import HoldGoal, SatPlanner  # pysat is loaded only when needed
 
     lay = start.layout
+    admit = lay.admit
     holes = [h for h, hole in enumerate(lay.holes) if hole is not None]
+    near = {h: reduce(or_, pattern_masks(lay, h), 1 << h) for h in holes}  # what a move at h depends on (OR: masks overlap)
     states = _states(start, pairs)
+    suffix = _touched(pairs, near)
     i = asked = 0
     while i + 1 < len(pairs) and time.monotonic() < deadline:
         j = min(len(pairs), i + k)
-        here, there = states[i], states[j]
-        state = TaskState(lay, here)
-        if j == len(pairs):  # the last window: any state that reaches the goal
-            goal = None
-            low = state.misplaced()
-        else:
-            keep = {h: there[h] for h in holes if there[h] != _EMPTY_B}
-            goal = HoldGoal(keep)
-            low = sum(1 for h, t in keep.items() if here[h] != t)  # each such hole needs a tube brought in
+        here, there, rest = states[i], states[j], suffix[j]
+        keep = {h: there[h] for h in holes if rest >> h & 1 and there[h] != _EMPTY_B}
+        empty = frozenset(h for h in holes if rest >> h & 1 and there[h] == _EMPTY_B)
+        arrive = sum(1 for h, t in keep.items() if here[h] != t)
+        leave = sum(1 for h in holes if here[h] != _EMPTY_B and (
+            h in empty or (h in keep and here[h] != keep[h]) or (not rest >> h & 1 and not admit[here[h]] >> h & 1)))
+        low = max(arrive, leave)
         if low >= j - i:
             i += 1
             continue
         asked += 1
         found = None
-        with SatPlanner(state, j - i - 1, goal=goal) as sat:
+        goal = HoldGoal(keep, empty=empty, admitted=True)
+        with SatPlanner(TaskState(lay, here), j - i - 1, goal=goal) as sat:
             bound = j - i - 1
             while bound >= low:
                 answer = sat.plan_within(bound, deadline=min(deadline, time.monotonic() + query_s))
@@ -89,5 +97,16 @@ def _pass(start: TaskState, pairs: Pairs, k: int, deadline: float, query_s: floa
             continue
         pairs = pairs[:i] + found + pairs[j:]
         states = _states(start, pairs)
+        suffix = _touched(pairs, near)
         i = max(0, i - k // 2)
     return pairs, asked
+
+
+def _touched(pairs: Pairs, near: dict[int, int]) -> list[int]:
+    """Per state ``j`` of the plan, the holes whose contents the moves after it depend on (their
+    sources, destinations and the holes of their filter patterns), as a bitboard."""
+    out = [0] * (len(pairs) + 1)
+    for j in range(len(pairs) - 1, -1, -1):
+        s, d = pairs[j]
+        out[j] = out[j + 1] | near[s] | near[d]
+    return out

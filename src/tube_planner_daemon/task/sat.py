@@ -25,10 +25,11 @@ Redundant constraints that keep proofs short, each implied by every shortest pla
   assumptions, so one solver answers T, T+1, ... and keeps what it learnt.
 
 With a :class:`HoldGoal` instead (``SatPlanner(start, T, goal=...)``) the last state must have
-given holes holding given types -- every hole of ``keep`` and at least one of ``any_of`` --
-and nothing else; the two goal-specific constraints above are left out (a sub-goal of a longer
-plan, e.g. one more hole of a final state filled while the ones filled before stay filled:
-:mod:`.build`).
+given holes holding given types -- every hole of ``keep`` and at least one of ``any_of`` --,
+the holes of ``empty`` empty and, with ``admitted``, nothing elsewhere that its goal does not
+admit; the two goal-specific constraints above are left out (a sub-goal of a longer plan:
+one more hole of a final state filled while the ones filled before stay filled, :mod:`.build`;
+a state from which the rest of a plan still works, :mod:`.polish`).
 
 An unsatisfiable formula proves that no plan of at most T moves exists; a model is decoded
 into a plan that the caller replays against the filters. Records of the weight map and
@@ -73,11 +74,14 @@ class BoundedAnswer:
 @dataclass(frozen=True)
 class HoldGoal:
     """A goal of held holes, instead of the problem's goal: in the last state every hole of
-    ``keep`` holds its type, and at least one ``(hole, type)`` of ``any_of`` holds (none: no
-    such condition). Holes are padded indices, types bytes (``ord("1")``)."""
+    ``keep`` holds its type, every hole of ``empty`` is empty, at least one ``(hole, type)`` of
+    ``any_of`` holds (none: no such condition), and, with ``admitted``, every other hole holds
+    nothing its goal does not admit. Holes are padded indices, types bytes (``ord("1")``)."""
 
     keep: Mapping[int, int]
     any_of: tuple[tuple[int, int], ...] = ()
+    empty: frozenset[int] = frozenset()
+    admitted: bool = False
 
 
 class SatPlanner:
@@ -93,6 +97,7 @@ class SatPlanner:
         self.horizon = horizon
         self.lower = start.misplaced() if goal is None else 0
         self._holes = [i for i, hole in enumerate(lay.holes) if hole is not None]
+        self._admit = lay.admit
         index = {i: n for n, i in enumerate(self._holes)}
         n_holes = len(self._holes)
         self._types = sorted({b for b in start.cells if b != _EMPTY_B})
@@ -220,14 +225,26 @@ class SatPlanner:
         """Clauses of a :class:`HoldGoal` over the last state ``last`` (hole -> type literals);
         a hole off the racks raises TubeError, a type no tube has makes its condition false."""
 
-        def lit(i: int, tb: int) -> int | None:
+        def row(i: int) -> list[int]:
             if i not in index:
                 raise TubeError(f"SAT planner: goal hole {i} is not a hole of the racks")
-            return last[index[i]][self._types.index(tb)] if tb in self._types else None
+            return last[index[i]]
+
+        def lit(i: int, tb: int) -> int | None:
+            return row(i)[self._types.index(tb)] if tb in self._types else None
 
         for i, tb in goal.keep.items():
             v = lit(i, tb)
             add([v] if v is not None else [])
+        for i in goal.empty:
+            for v in row(i):
+                add([-v])
+        if goal.admitted:
+            for i in self._holes:
+                if i not in goal.keep and i not in goal.empty:
+                    for v, tb in zip(row(i), self._types):
+                        if not self._admit[tb] >> i & 1:
+                            add([-v])
         if goal.any_of:
             add([v for v in (lit(i, tb) for i, tb in goal.any_of) if v is not None])
 
