@@ -986,7 +986,7 @@ def _built_plan(start: TaskState, exp: _Expander, *, deadline: float) -> list[tu
     return pairs
 
 
-_POLISH_RATIO = 1.3  #: plans at least this many times the admissible bound are polished by SAT (polish.py) ...
+_POLISH_RATIO = 1.4  #: plans at least this many times the admissible bound are polished by SAT (polish.py) ...
 _POLISH_SHARE = 0.4  #: ... for at most this share of the time budget
 
 
