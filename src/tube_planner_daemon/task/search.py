@@ -30,7 +30,8 @@ Two modes:
   searches; if those fail too, the focused search resumes where stage 0 stopped (stage 2b),
   and finally a complete weighted best-first search (``g + w * guide``) runs.
   A plan longer than the admissible bound is then refined within a budget
-  (:func:`_refine`: re-climbs from mid-plan states, shorter suffixes spliced in).
+  (:func:`_refine`: re-climbs from mid-plan states, shorter suffixes spliced in), and a long
+  one polished by SAT over windows of the plan (:mod:`.polish`).
   ``optimal`` is reported only where proved: the plan is as short as the larger of ``h'``
   of the start and :func:`.bounds.plan_lower_bound`.
 
@@ -723,7 +724,10 @@ def _search_fast(
     when at most :data:`_DIG_MAX` remain); it is complete, so exhausting it proves
     infeasibility.
     Last, a plan longer than the admissible bound is shortened (:func:`_shorten`) and
-    refined (:func:`_refine`) within its own budget; a spent budget there keeps the plan.
+    refined (:func:`_refine`) within its own budget; a spent budget there keeps the plan. A plan
+    still at least :data:`_POLISH_RATIO` times the bound, without weight-map records and without
+    a budget in expansions, is polished by SAT over windows (:mod:`.polish`) within
+    :data:`_POLISH_SHARE` of the time budget.
     """
     exp = _Expander(start, wm)
     deadline = t0 + timeout_s
