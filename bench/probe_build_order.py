@@ -8,7 +8,7 @@ as JSON.
 
 How one attempt works: :mod:`tube_planner_daemon.task.build` (a final occupancy, a build
 order along a sweep, holes locked one by one with SAT sub-goals). The fast mode runs the same
-attempts, 2 s each, on crowded racks once its climbs got stuck; this probe runs them one by one,
+attempts, 2.5 s each, on crowded racks once its climbs got stuck; this probe runs them one by one,
 longer, and reports each.
 
 Usage:

@@ -65,7 +65,8 @@ def _pass(start: TaskState, pairs: Pairs, k: int, deadline: float, query_s: floa
     lay = start.layout
     admit = lay.admit
     holes = [h for h, hole in enumerate(lay.holes) if hole is not None]
-    near = {h: reduce(or_, pattern_masks(lay, h), 1 << h) for h in holes}  # what a move at h depends on (OR: masks overlap)
+    # what a move at h depends on: h and the holes of its patterns (OR-ed: the patterns overlap)
+    near = {h: reduce(or_, pattern_masks(lay, h), 1 << h) for h in holes}
     states = _states(start, pairs)
     suffix = _touched(pairs, near)
     i = asked = 0
@@ -76,8 +77,9 @@ def _pass(start: TaskState, pairs: Pairs, k: int, deadline: float, query_s: floa
         empty = frozenset(h for h in holes if rest >> h & 1 and there[h] == _EMPTY_B)
         arrive = sum(1 for h, t in keep.items() if here[h] != t)
         leave = sum(1 for h in holes if here[h] != _EMPTY_B and (
-            h in empty or (h in keep and here[h] != keep[h]) or (not rest >> h & 1 and not admit[here[h]] >> h & 1)))
-        low = max(arrive, leave)
+            h in empty or (h in keep and here[h] != keep[h])
+            or (not rest >> h & 1 and not admit[here[h]] >> h & 1)))
+        low = max(arrive, leave)  # each move brings one tube in and takes one out
         if low >= j - i:
             i += 1
             continue
