@@ -3,7 +3,9 @@ what the fast mode makes of it on a crowded rack."""
 
 from __future__ import annotations
 
+import pathlib
 import random
+import sys
 import time
 
 from hypothesis import HealthCheck, assume, given, settings
@@ -14,6 +16,8 @@ from tests.task.test_task_search import bfs_optimum, problem, replay, small_prob
 from tube_planner_daemon.task import TaskState, plan_task
 from tube_planner_daemon.task.polish import polish_plan
 from tube_planner_daemon.task.state import accessible_mask
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def pairs_of(state: TaskState, moves) -> list[tuple[int, int]]:
@@ -76,7 +80,7 @@ def test_a_detour_in_the_middle_of_a_plan_is_cut():
     plan = pairs_of(start, res.moves)
     lay = start.layout
     a = b = None
-    # a tube that is right already walks away and back in the middle of the plan
+    # halfway through the plan, a tube that can be picked there steps aside and back
     mid = len(plan) // 2
     cells = bytearray(start.cells)
     for s, d in plan[:mid]:
@@ -104,17 +108,14 @@ def test_an_undecided_question_leaves_the_plan_as_it_was():
     plan = pairs_of(start, plan_task(start, timeout_s=30).moves)
     detoured = with_detours(start, plan, random.Random(1), 2)
     assert polish_plan(start, detoured, deadline=time.monotonic() - 1)[0] == detoured  # no time at all
-    polished, asked = polish_plan(start, detoured, deadline=far(), query_s=0.0)  # every question undecided
+    polished, asked = polish_plan(start, detoured, deadline=far(), query_s=-1.0)  # every question undecided
     assert polished == detoured and asked >= 1
 
 
 def test_the_fast_mode_polishes_long_plans_on_a_crowded_rack():
-    # benchmark instance 8 of 35 tubes (seed 3): the climbs' plan is over 1.3x the bound; polishing
-    # shortens it (before round 11 the fast mode returned 72 moves for it)
-    import sys
-    import pathlib
-
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "bench"))
+    # benchmark instance 8 of 35 tubes (seed 3): the climbs' plan is over 1.4x the bound; polishing
+    # shortens it (before round 11 the fast mode returned 72 moves for it, 2.4x the strong bound)
+    sys.path.insert(0, str(ROOT / "bench"))
     from task_planner import SHAPES, single_rack
 
     rng = random.Random("3-single-35")
