@@ -55,8 +55,8 @@ def _parser() -> _Parser:
         description="Plan which tube to move where so that every tube ends where its goal admits it.",
         epilog="A rack whose goal is '.' in every hole and which is empty is a buffer: room for temporary "
                "placements. Racks 40 of 50 full may need one; the planner uses it only where the other "
-               "racks alone have no plan. Without --optimal, a plan 1.4x a proved lower bound or longer is "
-               "then shortened by SAT, for up to 40 % of the budget (50 ms per move).",
+               "racks alone have no plan. Without --optimal, a plan 1.4x a proved lower bound or longer (or 10 "
+               "moves above it) is then shortened by SAT, for up to 40 % of the budget (50 ms per move).",
     )
     p.add_argument("problem", nargs="?", metavar="PROBLEM", help="problem file (YAML or JSON)")
     p.add_argument("--json", action="store_true", help="print the plan as JSON")

@@ -725,9 +725,10 @@ def _search_fast(
     infeasibility.
     Last, a plan longer than the admissible bound is shortened (:func:`_shorten`) and
     refined (:func:`_refine`) within its own budget; a spent budget there keeps the plan. A plan
-    still at least :data:`_POLISH_RATIO` times the bound, without weight-map records and without
-    a budget in expansions, is polished by SAT over windows (:mod:`.polish`) within
-    :data:`_POLISH_SHARE` of the time budget and :data:`_POLISH_S_PER_MOVE` per move.
+    still at least :data:`_POLISH_RATIO` times the bound or :data:`_POLISH_SLACK` moves above it,
+    without weight-map records and without a budget in expansions, is polished by SAT over
+    windows (:mod:`.polish`) within :data:`_POLISH_SHARE` of the time budget and
+    :data:`_POLISH_S_PER_MOVE` per move.
     """
     exp = _Expander(start, wm)
     deadline = t0 + timeout_s
@@ -886,7 +887,8 @@ def _search_fast(
         pairs = _shorten(start, exp, pairs)
     if len(pairs) > bound:
         pairs = _refine(start, exp, pairs, bound, counts, deadline=deadline, budget=budget, t0=t1, timeout_s=left_s)
-    if len(pairs) >= _POLISH_RATIO * bound and not exp.use_wm and budget < 0:
+    long_plan = len(pairs) >= _POLISH_RATIO * bound or len(pairs) - bound >= _POLISH_SLACK
+    if long_plan and not exp.use_wm and budget < 0:
         polish_s = min(_POLISH_SHARE * timeout_s, _POLISH_S_PER_MOVE * len(pairs))
         pairs = _polished(start, exp, pairs, deadline=min(deadline, time.monotonic() + polish_s))
     moves = _plan_moves(start, pairs)
@@ -991,7 +993,8 @@ def _built_plan(start: TaskState, exp: _Expander, *, deadline: float) -> list[tu
     return pairs
 
 
-_POLISH_RATIO = 1.4  #: plans at least this many times the admissible bound are polished by SAT (polish.py) ...
+_POLISH_RATIO = 1.4  #: plans at least this many times the admissible bound are polished by SAT (polish.py), ...
+_POLISH_SLACK = 10  #: ... or at least this many moves above it, ...
 _POLISH_SHARE = 0.4  #: ... for at most this share of the time budget ...
 _POLISH_S_PER_MOVE = 0.05  #: ... and this many seconds per move of the plan
 
