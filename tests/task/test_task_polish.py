@@ -15,7 +15,6 @@ from tests.task.test_task_sat import far, moves_of
 from tests.task.test_task_search import bfs_optimum, problem, replay, small_problems
 from tube_planner_daemon.task import TaskState, plan_task
 from tube_planner_daemon.task.polish import polish_plan
-from tube_planner_daemon.task.state import accessible_mask
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -28,27 +27,17 @@ def pairs_of(state: TaskState, moves) -> list[tuple[int, int]]:
 def with_detours(start: TaskState, pairs: list[tuple[int, int]], rng: random.Random, n: int) -> list[tuple[int, int]]:
     """``pairs`` with ``n`` detours inserted: at a random point a short random walk of legal
     moves and the same walk backwards (moves are reversible), so the end state is unchanged."""
-    lay = start.layout
     for _ in range(n):
         at = rng.randrange(len(pairs) + 1)
-        cells = bytearray(start.cells)
-        for s, d in pairs[:at]:
-            cells[d], cells[s] = cells[s], ord(".")
+        state = replay(start, moves_of(start, pairs[:at]))
         walk = []
         for _ in range(rng.randint(1, 3)):
-            occ = sum(1 << i for i, b in enumerate(cells) if b != ord(".") and lay.holes[i] is not None)
-            pickable = accessible_mask(lay, occ) & occ
-            picks = [s for s in range(len(cells)) if pickable >> s & 1]
-            rng.shuffle(picks)
-            for s in picks:
-                o = occ & ~(1 << s)
-                dsts = [d for d in range(len(cells)) if lay.holes[d] is not None and not occ >> d & 1
-                        and d != s and accessible_mask(lay, o) >> d & 1]
-                if dsts:
-                    d = rng.choice(dsts)
-                    walk.append((s, d))
-                    cells[d], cells[s] = cells[s], ord(".")
-                    break
+            moves = state.legal_moves()
+            if not moves:
+                break
+            move = rng.choice(moves)
+            walk += pairs_of(state, [move])
+            state = state.apply(move)
         back = [(d, s) for s, d in reversed(walk)]
         pairs = pairs[:at] + walk + back + pairs[at:]
     return pairs
@@ -76,27 +65,11 @@ def test_polished_plans_are_legal_never_longer_and_lose_their_detours(p, seed):
 
 def test_a_detour_in_the_middle_of_a_plan_is_cut():
     start = TaskState.from_problem(problem(("main", "12.../...../...21", "21.../...../...12")))
-    res = plan_task(start, timeout_s=30)
-    plan = pairs_of(start, res.moves)
-    lay = start.layout
-    a = b = None
+    plan = pairs_of(start, plan_task(start, timeout_s=30).moves)
     # halfway through the plan, a tube that can be picked there steps aside and back
     mid = len(plan) // 2
-    cells = bytearray(start.cells)
-    for s, d in plan[:mid]:
-        cells[d], cells[s] = cells[s], ord(".")
-    here = TaskState(lay, bytes(cells))
-    occ = here.occupancy
-    for s in range(len(cells)):
-        if not occ >> s & 1 or not accessible_mask(lay, occ) >> s & 1:
-            continue
-        o = occ & ~(1 << s)
-        dsts = [d for d in range(len(cells)) if lay.holes[d] is not None and not occ >> d & 1 and d != s
-                and accessible_mask(lay, o) >> d & 1]
-        if dsts:
-            a, b = s, dsts[0]
-            break
-    assert b is not None
+    here = replay(start, moves_of(start, plan[:mid]))
+    (a, b), = pairs_of(here, here.legal_moves()[:1])
     detoured = plan[:mid] + [(a, b), (b, a)] + plan[mid:]
     assert replay(start, moves_of(start, detoured)).is_solved()
     polished, _ = polish_plan(start, detoured, deadline=far(), windows=(8,))

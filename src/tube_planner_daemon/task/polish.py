@@ -25,7 +25,7 @@ import time
 from functools import reduce
 from operator import or_
 
-from tube_planner_daemon.task.state import TaskState, pattern_masks
+from tube_planner_daemon.task.state import TaskState, pattern_masks, replay_cells
 
 __all__ = ["polish_plan"]
 
@@ -50,15 +50,6 @@ def polish_plan(start: TaskState, pairs: Pairs, *, deadline: float, windows: tup
     return pairs, asked
 
 
-def _states(start: TaskState, pairs: Pairs) -> list[bytes]:
-    cells = bytearray(start.cells)
-    out = [bytes(cells)]
-    for s, d in pairs:
-        cells[d], cells[s] = cells[s], _EMPTY_B
-        out.append(bytes(cells))
-    return out
-
-
 def _pass(start: TaskState, pairs: Pairs, k: int, deadline: float, query_s: float) -> tuple[Pairs, int]:
     from tube_planner_daemon.task.sat import HoldGoal, SatPlanner  # pysat is loaded only when needed
 
@@ -67,7 +58,7 @@ def _pass(start: TaskState, pairs: Pairs, k: int, deadline: float, query_s: floa
     holes = [h for h, hole in enumerate(lay.holes) if hole is not None]
     # what a move at h depends on: h and the holes of its patterns (OR-ed: the patterns overlap)
     near = {h: reduce(or_, pattern_masks(lay, h), 1 << h) for h in holes}
-    states = _states(start, pairs)
+    states = replay_cells(start, pairs)
     suffix = _touched(pairs, near)
     i = asked = 0
     while i + 1 < len(pairs) and time.monotonic() < deadline:
@@ -98,7 +89,7 @@ def _pass(start: TaskState, pairs: Pairs, k: int, deadline: float, query_s: floa
             i += max(1, k // 3)
             continue
         pairs = pairs[:i] + found + pairs[j:]
-        states = _states(start, pairs)
+        states = replay_cells(start, pairs)
         suffix = _touched(pairs, near)
         i = max(0, i - k // 2)
     return pairs, asked

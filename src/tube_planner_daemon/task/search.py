@@ -56,7 +56,7 @@ from tube_planner_daemon.task.frozen import frozen_mask, frozen_problem
 from tube_planner_daemon.task.grasp_filter import SimpleFilter
 from tube_planner_daemon.task.result import TaskPlanResult, TaskStatus, capacity_problem
 from tube_planner_daemon.task.state import (RackLayout, TaskMove, TaskState, _bits, accessible_mask,
-                                           occupancy_and_right, pattern_masks)
+                                           occupancy_and_right, pattern_masks, replay_cells)
 from tube_planner_daemon.task.weights import WeightMap
 
 if TYPE_CHECKING:
@@ -1399,16 +1399,6 @@ _REFINE_SHARE = 0.2  #: ... and it stops at this share of the time budget
 _REFINE_NOISE = 1.5  #: refinement climbs: random value added to the guide, uniform in [0, this)
 
 
-def _replay_cells(start: TaskState, pairs: list[tuple[int, int]]) -> list[bytes]:
-    """The cells of every state along a plan, ``start`` first (``len(pairs) + 1`` entries)."""
-    out = [start.cells]
-    c = bytearray(start.cells)
-    for s, d in pairs:
-        c[d], c[s] = c[s], _EMPTY_B
-        out.append(bytes(c))
-    return out
-
-
 def _refine(
     start: TaskState,
     exp: _Expander,
@@ -1457,7 +1447,7 @@ def _refine(
     best = pairs
     try:
         while len(best) > bound:
-            states = _replay_cells(start, best)
+            states = replay_cells(start, best)
             n = len(best)
             # cut points: states whose remaining plan makes at least one detour
             cuts = [i for i in range(n) if n - i > misplaced(states[i])]

@@ -13,7 +13,7 @@ bitboard, and the filters of all holes are evaluated at once with a few shifts a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterable, Iterator, Mapping
 
 from tube_common.errors import ProblemFormatError, StateError
 from tube_common.plan import HoleRef
@@ -30,6 +30,7 @@ __all__ = [
     "occupancy_and_right",
     "open_patterns",
     "pattern_masks",
+    "replay_cells",
 ]
 
 #: The six neighbour patterns of the simple filters, as (row offset, column offset) of the
@@ -413,6 +414,17 @@ class TaskState:
 
     def __str__(self) -> str:
         return "; ".join(f"{n}: {'/'.join(rows)}" for n, rows in self.to_rows().items())
+
+
+def replay_cells(start: TaskState, pairs: Iterable[tuple[int, int]]) -> list[bytes]:
+    """The cells of every state along a plan of padded ``(source, destination)`` pairs, ``start``
+    first (one more entry than moves); the moves are not checked."""
+    out = [start.cells]
+    c = bytearray(start.cells)
+    for s, d in pairs:
+        c[d], c[s] = c[s], _EMPTY_B
+        out.append(bytes(c))
+    return out
 
 
 def _bits(x: int) -> Iterator[int]:
