@@ -6,7 +6,9 @@ grasps:
   clearance_m: 0.004          # [m] finger opening beyond the tube diameter, per side
   grip_force_n: 8.0           # [N] grip force
 motion:
-  linear_length_m: 0.10       # [m] pick-up / place-down straight segment along the hole axis (Text S8)
+  linear_length_m: 0.10       # [m] pick-up / place-down straight segment along the hole axis (Text S8), at least
+  lift_clearance_m: 0.02      # [m] ... and long enough that the held tube's bottom ends this far above the tallest
+                              #     tube type's top (tubes stand on the same hole floor): transit starts clear of every cap
   linear_step_m: 0.005        # [m] Cartesian spacing of the linear segments' waypoints
   max_tilt_deg: 15.0          # [deg] held tube axis from vertical during transit, at most
   check_step_rad: 0.02        # [rad] largest joint step of the fine re-check of every path

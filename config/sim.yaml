@@ -39,6 +39,7 @@ contact:
 ground_truth:
   max_tilt_in_hole_rad: 0.35  # [rad]
   probe_above_bottom_m: 0.010 # [m]
+  lean_report_deg: 3.0        # [deg] tube watch: a tube in a hole tilted more than this leans on something (the walls allow 1-2 deg)
 
 node:
   joint_states_rate_hz: 250.0 # [Hz] /joint_states (must be >= 200)
@@ -70,3 +71,7 @@ components:
   - name: faults
     factory: yumi_sim.cell_components:faults_component
     ros: yumi_sim.cell_components:faults_ros
+  - name: tube_watch          # tubes that come out of a hole or a gripper unheld: logged with their cause
+    factory: yumi_sim.cell_components:tube_watch_component
+    ros: yumi_sim.cell_components:tube_watch_ros
+    params: {every_ticks: 25} # the holes every 25 ticks (10 Hz); what touches the tubes every tick

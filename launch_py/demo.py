@@ -113,6 +113,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"    {row}")
         loose = after.get("loose_tubes") or []
         print(f"  loose tubes: {len(loose)}")
+        for event in after.get("tube_events") or []:  # the simulator's tube watch: how each came loose
+            print(f"    {event['message']}")
         agrees = None
         if goal.strip() != "from_rack":
             # every rack against its goal, by the simulator's ground truth (typed, named or

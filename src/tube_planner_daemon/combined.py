@@ -157,6 +157,12 @@ class CombinedPlanner:
             arm: load_arm_kinematics(self.cell.urdf_path, arm, self.cell.lower_rad, self.cell.upper_rad) for arm in Arm
         }
         self.home = {arm: tuple(self.cell.home_rad[arm]) for arm in Arm}
+        # The pick-up and place-down segments: long enough that the held tube's bottom clears the
+        # tallest tube's cap (all stand on the hole floor) before the transit starts; a lift of just
+        # the tallest height left the corner to the transit, and the executed corner grazed caps.
+        m = self.cfg.motion
+        tallest_m = max((t.height_m for t in self.tube_types.values()), default=0.0)
+        self.linear_m = max(m.linear_length_m, tallest_m + m.lift_clearance_m)
         self.rng = np.random.default_rng(self.cfg.effort.seed)
         self.motion = ArmMotion(self.world, self.kin, self.cfg, seed=self.cfg.effort.seed)
         self.ready = {arm: self._ready_seed(arm, racks) for arm in Arm}
@@ -308,15 +314,15 @@ class CombinedPlanner:
         Returns:
             (steps, '', q_end, methods) on success, (None, why, None, {}) on failure.
         """
-        world, motion, m = self.world, self.motion, self.cfg.motion
+        world, motion = self.world, self.motion
         g_pick = cands[pair.pick_id].spec
         g_place = cands[pair.place_id].spec
         axis_src = world.hole_pose(move.src)[:3, 2]
         axis_dst = world.hole_pose(move.dst)[:3, 2]
-        up_pick = motion.linear(arm, np.asarray(pair.q_pick_rad), axis_src, m.linear_length_m)
+        up_pick = motion.linear(arm, np.asarray(pair.q_pick_rad), axis_src, self.linear_m)
         if not up_pick.ok:
             return None, f"pick-up: {up_pick.reason}", None, {}
-        up_place = motion.linear(arm, np.asarray(pair.q_place_rad), axis_dst, m.linear_length_m)
+        up_place = motion.linear(arm, np.asarray(pair.q_place_rad), axis_dst, self.linear_m)
         if not up_place.ok:
             return None, f"place-down: {up_place.reason}", None, {}
         up_pick_wp = np.asarray(up_pick.waypoints_rad)

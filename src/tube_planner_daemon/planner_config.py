@@ -43,6 +43,7 @@ class MotionConfig:
     """Linear segments, the tilt constraint and OMPL settings."""
 
     linear_length_m: float  # [m]
+    lift_clearance_m: float  # [m] held tube's bottom above the tallest tube's top at the end of a lift
     linear_step_m: float  # [m]
     max_tilt_rad: float  # [rad]
     check_step_rad: float  # [rad]
@@ -137,6 +138,7 @@ def parse_planner_config(raw: Any) -> PlannerConfig:
         ),
         motion=MotionConfig(
             linear_length_m=require_number(m, "linear_length_m", "planner.motion", minimum=0.01, maximum=0.3),
+            lift_clearance_m=require_number(m, "lift_clearance_m", "planner.motion", minimum=0.0, maximum=0.1),
             linear_step_m=require_number(m, "linear_step_m", "planner.motion", minimum=0.0005, maximum=0.05),
             max_tilt_rad=math.radians(require_number(m, "max_tilt_deg", "planner.motion", minimum=0.5, maximum=90.0)),
             check_step_rad=require_number(m, "check_step_rad", "planner.motion", minimum=0.001, maximum=0.2),

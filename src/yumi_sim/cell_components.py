@@ -13,6 +13,10 @@ every tick), and never for longer than a snapshot or a flag.
 - ``faults_component`` + ``faults_ros``: ``/yumi_sim/inject_fault`` and the executive-progress
   subscription that times faults (:mod:`yumi_sim.fault_injection`), plus
   ``/yumi_sim/restart_egm``, the stand-in for the controller's RWS restart of RAPID and EGM.
+- ``tube_watch_component`` (params ``every_ticks``) + ``tube_watch_ros``: every few ticks,
+  :meth:`yumi_sim.world.SimWorld.watch_tubes`; each tube that comes out of a hole or a gripper
+  without being held is logged as a warning with what touched it last and the executive's move
+  at that time (from ``/tube_exec/progress``), and kept for the ground truth (``tube_events``).
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ __all__ = [
     "phoxi_ros",
     "faults_component",
     "faults_ros",
+    "tube_watch_component",
+    "tube_watch_ros",
     "phantom_cap_points",
 ]
 
@@ -189,3 +195,62 @@ def faults_ros(ctx: Any, injector: Any) -> None:
         rospy.Service("/yumi_sim/restart_egm", RestartEgm, on_restart),
     ]
     ctx.subscribers = [rospy.Subscriber("/tube_exec/progress", ArrangeProgress, on_progress, queue_size=50)]
+
+
+# -- Tube watch -----------------------------------------------------------------------------------
+class _TubeWatch:
+    """Samples the world's tube watch every ``every_ticks`` ticks; hands new events to ``report``."""
+
+    def __init__(self, world: Any, every_ticks: int) -> None:
+        self.world, self.every_ticks = world, every_ticks
+        self._ticks = 0
+        self.report: Any = None  # callable(TubeEvent), set by the ROS adapter
+        self.during: str | None = None  # what the cell is doing (the ROS adapter: the executive's move)
+        self.pending: list[Any] = []  # events seen before a reporter was attached
+
+    def tick(self, sim_time_s: float) -> None:
+        self._ticks += 1
+        if self._ticks % self.every_ticks:
+            return
+        events = self.world.watch_tubes(self.during)
+        if not events:
+            return
+        if self.report is None:
+            self.pending.extend(events)
+            return
+        for event in events:
+            self.report(event)
+
+    def close(self) -> None:
+        pass
+
+
+def tube_watch_component(ctx: Any) -> Any:
+    every = ctx.params.get("every_ticks", 25)
+    if isinstance(every, bool) or not isinstance(every, int) or not 1 <= every <= 250:
+        raise ConfigError("sim.components.tube_watch.params.every_ticks", f"expected an integer in [1, 250], got {every!r}")
+    return _TubeWatch(ctx.world, every)
+
+
+def tube_watch_ros(ctx: Any, watch: _TubeWatch) -> None:
+    import rospy
+    from tube_arrange.msg import ArrangeProgress
+
+    def on_progress(msg: Any) -> None:
+        job = f" of job {msg.job_id}" if msg.job_id else ""
+        if msg.phase == "execute" and msg.move_index >= 0:
+            text = f"during move {msg.move_index + 1}/{msg.n_moves}{job}: {msg.message}"
+        else:
+            text = f"in phase {msg.phase or 'idle'}{job}"
+        watch.during = text  # one reference assignment: read by the physics thread
+
+    def report(event: Any) -> None:  # called from the physics thread: logging only
+        rospy.logwarn("yumi_sim: %s", event.message())
+
+    ctx.subscribers = getattr(ctx, "subscribers", []) + [
+        rospy.Subscriber("/tube_exec/progress", ArrangeProgress, on_progress, queue_size=50)]
+    with ctx.cell.lock:
+        pending, watch.pending = watch.pending, []
+        watch.report = report
+    for event in pending:
+        report(event)

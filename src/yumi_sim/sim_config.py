@@ -37,6 +37,7 @@ class SimConfig:
     restitution: float
     max_tilt_in_hole_rad: float
     probe_above_bottom_m: float
+    lean_report_deg: float  # [deg] the tube watch reports a tube in a hole tilted more than this
     joint_states_rate_hz: float
     rtf_log_period_s: float
     max_catch_up_s: float
@@ -76,6 +77,7 @@ def parse_sim_config(raw: Any) -> SimConfig:
         restitution=n(co, "restitution", "sim.contact", minimum=0.0, maximum=1.0),
         max_tilt_in_hole_rad=n(gt, "max_tilt_in_hole_rad", "sim.ground_truth", minimum=0.0, maximum=1.5),
         probe_above_bottom_m=n(gt, "probe_above_bottom_m", "sim.ground_truth", minimum=0.0, maximum=0.05),
+        lean_report_deg=n(gt, "lean_report_deg", "sim.ground_truth", minimum=0.5, maximum=45.0),
         joint_states_rate_hz=n(no, "joint_states_rate_hz", "sim.node", minimum=200.0, maximum=2000.0),
         rtf_log_period_s=n(no, "rtf_log_period_s", "sim.node", minimum=0.1, maximum=3600.0),
         max_catch_up_s=n(no, "max_catch_up_s", "sim.node", minimum=0.004, maximum=10.0),

@@ -55,7 +55,7 @@ from yumi_sim.robot_config import RobotConfig, load_robot_config
 from yumi_sim.scene import Scene, SceneRack, rotation_from_rpy
 from yumi_sim.sim_config import SimConfig, load_sim_config
 
-__all__ = ["SimConfig", "SimTube", "SimWorld", "load_sim_config", "JOINT_STATE_NAMES"]
+__all__ = ["SimConfig", "SimTube", "SimWorld", "TubeEvent", "load_sim_config", "JOINT_STATE_NAMES"]
 
 #: Joint names of :meth:`SimWorld.joint_state`: 14 arm joints (left, right; chain order), 4 fingers.
 JOINT_STATE_NAMES: tuple[str, ...] = (
@@ -95,6 +95,57 @@ class SimTube:
         """Diameter where the fingers close (on the cap or the body) [m]."""
         t = self.tube_type
         return t.cap_diameter_m if t.grasp_below_top_m < t.cap_height_m else t.diameter_m
+
+
+@dataclass(frozen=True)
+class TubeEvent:
+    """A tube that came out of a hole or a gripper without being held, or leans in its hole
+    (:meth:`SimWorld.watch_tubes`).
+
+    Attributes:
+        kind: ``out`` (neither held nor standing in a hole any more) or ``lean`` (standing in a
+            hole, not held, tilted more than a tube can lean within the hole's walls).
+        tube_id: the tube (``<rack>_<row>_<col>`` of the hole it started in).
+        type_char: its type character.
+        sim_time_s: simulated time of the sample that saw it [s].
+        came_from: ``rack[row,col]`` of the hole it stood in, or ``the <arm> gripper`` (``out``);
+            the hole it leans in (``lean``).
+        xyz_world_m: its bottom centre at that sample [m].
+        tilt_deg: angle of its axis from the vertical [deg].
+        touched_by: what touched it last before (a robot link, or another tube held by a gripper),
+            or None if nothing did since the watch began.
+        touched_ago_s: how long before ``sim_time_s`` that touch was [s] (None with ``touched_by``).
+        during: what the cell was doing (the caller's words, e.g. the executive's move), or None.
+    """
+
+    kind: str
+    tube_id: str
+    type_char: str
+    sim_time_s: float
+    came_from: str
+    xyz_world_m: tuple[float, float, float]
+    tilt_deg: float
+    touched_by: str | None
+    touched_ago_s: float | None
+    during: str | None = None
+
+    def message(self) -> str:
+        """One line for a log or an operator."""
+        x, y, z = self.xyz_world_m
+        touch = (f"; last touched by {self.touched_by} {self.touched_ago_s:.2f} s before"
+                 if self.touched_by is not None else "; nothing of the robot touched it before")
+        what = (f"leans {self.tilt_deg:.0f} deg in {self.came_from}" if self.kind == "lean" else
+                f"came out of {self.came_from} without being held")
+        return (f"tube {self.tube_id} (type {self.type_char}) {what} at t = {self.sim_time_s:.2f} s: "
+                f"now at ({x:.3f}, {y:.3f}, {z:.3f}) m, tilted {self.tilt_deg:.0f} deg"
+                f"{touch}" + (f"; {self.during}" if self.during else ""))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "tube": self.tube_id, "type": self.type_char, "sim_time_s": round(self.sim_time_s, 3),
+                "came_from": self.came_from, "xyz": [round(v, 4) for v in self.xyz_world_m],
+                "tilt_deg": round(self.tilt_deg, 1), "touched_by": self.touched_by,
+                "touched_ago_s": None if self.touched_ago_s is None else round(self.touched_ago_s, 3),
+                "during": self.during, "message": self.message()}
 
 
 @dataclass
@@ -177,6 +228,10 @@ class SimWorld:
                 tubes[tube_id] = SimTube(tube_id, ch, tube_type, body)
         self.tubes: Mapping[str, SimTube] = MappingProxyType(tubes)
         self._tube_by_body = {t.body_id: t for t in tubes.values()}
+        self._watch_where: dict[str, str] | None = None  # tube id -> where the last watch sample saw it
+        self._last_touch: dict[str, tuple[str, float]] = {}  # tube id -> (what touched it, sim time)
+        self._tube_events: list[TubeEvent] = []
+        self._leaning: set[str] = set()  # tubes in a hole the last watch sample saw leaning
         # Let the tubes settle onto the hole floors, then put them to sleep: a sleeping tube
         # costs nearly nothing per step (bullet would wait 2 s on its own); a touch wakes it.
         for _ in range(SETTLE_TICKS):
@@ -212,6 +267,7 @@ class SimWorld:
             self._joint_index[info[1].decode()] = j
             self._link_index[info[12].decode()] = j
         self._link_index["world"] = -1
+        self._link_name = {j: name for name, j in self._link_index.items()}
         missing = [n for n in JOINT_STATE_NAMES if n not in self._joint_index]
         if missing:
             raise StateError(f"{rc.urdf_path}: joints missing: {', '.join(missing)}")
@@ -348,6 +404,8 @@ class SimWorld:
             pb.stepSimulation(physicsClientId=self.client)
             self._sim_time_s += self.time_step_s
             self._update_grasps()
+            if self._watch_where is not None:
+                self._record_touches()
 
     def set_arm_target_rad(self, arm: Arm, q_rad: Any, dq_rad_s: Any = None) -> None:
         """Hold ``arm`` at joint reference ``q_rad`` (7, chain order) under position control.
@@ -579,7 +637,12 @@ class SimWorld:
     # ------------------------------------------------------------------------ ground truth
     def _tube_holes(self) -> dict[str, tuple[str, int, int]]:
         """tube id -> (rack, row, col) for every tube standing in a hole and not held."""
+        return self._tube_holes_and_tilts()[0]
+
+    def _tube_holes_and_tilts(self) -> tuple[dict[str, tuple[str, int, int]], dict[str, float]]:
+        """:meth:`_tube_holes`, and the tilt of each of those tubes from its rack's axis [rad]."""
         cfg = self._cfg
+        tilts: dict[str, float] = {}
         held = {g.held for g in self._grasp.values() if g.held is not None}
         inv = {name: np.linalg.inv(self.T_world_rack(name)) for name in self._racks}
         out: dict[str, tuple[str, int, int]] = {}
@@ -601,8 +664,82 @@ class SimWorld:
                 if (abs(x - cx) < rt.hole_x_m / 2 and abs(y - cy) < rt.hole_y_m / 2
                         and rt.base_m - 0.005 <= z <= rt.height_m and tilt <= cfg.max_tilt_in_hole_rad):
                     out[tube.tube_id] = (name, row, col)
+                    tilts[tube.tube_id] = tilt
                     break
-        return out
+        return out, tilts
+
+    def _record_touches(self) -> None:
+        """What touches each tube now (the tube watch, every tick once :meth:`watch_tubes` ran):
+        robot links, tubes held by a gripper, and tubes the robot touched within the last second."""
+        cid, t = self.client, self._sim_time_s
+        held = {g.held: arm for arm, g in self._grasp.items() if g.held is not None}
+        by_body = self._tube_by_body
+        for c in pb.getContactPoints(bodyA=self.robot_id, physicsClientId=cid):
+            tube = by_body.get(c[2])
+            if tube is not None and tube.tube_id not in held:
+                self._last_touch[tube.tube_id] = (self._link_name.get(c[3], f"robot link {c[3]}"), t)
+        for tube_id, arm in held.items():
+            for c in pb.getContactPoints(bodyA=self.tubes[tube_id].body_id, physicsClientId=cid):
+                other = by_body.get(c[2])
+                if other is not None and other.tube_id not in held:
+                    self._last_touch[other.tube_id] = (f"tube {tube_id} held by the {arm.value} gripper", t)
+        # one level of pushing: a tube the robot touched within the last second touching another
+        for tube_id, (who, when) in list(self._last_touch.items()):
+            if t - when > 1.0 or " pushed by " in who or tube_id in held:
+                continue
+            for c in pb.getContactPoints(bodyA=self.tubes[tube_id].body_id, physicsClientId=cid):
+                other = by_body.get(c[2])
+                if other is not None and other.tube_id not in held and other.tube_id != tube_id:
+                    mine = self._last_touch.get(other.tube_id)
+                    if mine is None or mine[1] < when:
+                        self._last_touch[other.tube_id] = (f"tube {tube_id} pushed by {who}", t)
+
+    def watch_tubes(self, during: str | None = None) -> tuple[TubeEvent, ...]:
+        """One sample of the tube watch: the tubes that came out of a hole or a gripper since the last one.
+
+        Reports every tube that is now neither held nor standing in a hole but was one of those
+        at the previous sample (``out``), and every tube in a hole that leans more than
+        ``ground_truth.lean_report_deg`` of ``config/sim.yaml`` and did not before (``lean``), with
+        the last thing that touched it. The first call only takes
+        the starting picture; from then on every :meth:`step` records what touches each tube
+        (robot links, tubes held by a gripper, and tubes the robot touched within the last second
+        pushing others: a few microseconds per tick). Call it every few ticks (the ``tube_watch``
+        component: 10 Hz); the events are kept for :meth:`ground_truth`.
+
+        Args:
+            during: what the cell is doing now (kept in the events), e.g. the executive's move.
+        """
+        self._check_open()
+        t = self._sim_time_s
+        held = {g.held: arm for arm, g in self._grasp.items() if g.held is not None}
+        holes, tilts = self._tube_holes_and_tilts()
+        where = {tid: f"{r}[{row},{col}]" for tid, (r, row, col) in holes.items()}
+        where.update({tid: f"the {arm.value} gripper" for tid, arm in held.items()})
+        lean = math.radians(self._cfg.lean_report_deg)
+        leaning = {tid for tid, tilt in tilts.items() if tilt > lean}
+        previous, self._watch_where = self._watch_where, where
+        was_leaning = self._leaning
+        # a tube counts as leaning again only once it stood upright (half the threshold) in between
+        self._leaning = leaning | {tid for tid in was_leaning if tid in tilts and tilts[tid] > lean / 2}
+        if previous is None:
+            return ()
+        found = [("out", tid, previous[tid]) for tid in sorted(set(previous) - set(where))]
+        found += [("lean", tid, where[tid]) for tid in sorted(leaning - was_leaning)]
+        events = []
+        for kind, tube_id, place in found:
+            bottom, orn = self.tube_pose_world(tube_id)
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(_matrix(orn)[2, 2])))))
+            touch = self._last_touch.get(tube_id)
+            events.append(TubeEvent(kind, tube_id, self.tubes[tube_id].type_char, t, place,
+                                    tuple(float(v) for v in bottom), tilt,  # type: ignore[arg-type]
+                                    touch[0] if touch else None, t - touch[1] if touch else None, during))
+        self._tube_events.extend(events)
+        return tuple(events)
+
+    @property
+    def tube_events(self) -> tuple[TubeEvent, ...]:
+        """Every event :meth:`watch_tubes` reported so far, oldest first."""
+        return tuple(self._tube_events)
 
     def ground_truth(self) -> dict[str, Any]:
         """What is where, from the physics: every rack's present contents and the loose tubes.
@@ -610,7 +747,8 @@ class SimWorld:
         Returns:
             ``{"racks": [{name, rack_type, state (rows of characters), goal (the scene's or None),
             pose: {xyz, rpy}}], "tube_types": {char: name}, "loose_tubes": [{id, type, xyz,
-            held_by (arm value or None)}]}``; lengths [m], angles [rad].
+            held_by (arm value or None)}], "tube_events": [TubeEvent.to_dict(), ...]}``
+            (the tube watch's events, if it runs); lengths [m], angles [rad].
         """
         holes = self._tube_holes()
         grids = {name: [list(EMPTY * r.rack_type.cols) for _ in range(r.rack_type.rows)] for name, r in self._racks.items()}
@@ -629,7 +767,8 @@ class SimWorld:
             loose.append({"id": tid, "type": self.tubes[tid].type_char,
                           "xyz": [round(float(v), 4) for v in bottom], "held_by": held_by.get(tid)})
         types = {ch: t.name for ch, t in self._scene.tube_types.items()}
-        return {"racks": racks, "tube_types": types, "loose_tubes": loose}
+        return {"racks": racks, "tube_types": types, "loose_tubes": loose,
+                "tube_events": [e.to_dict() for e in self._tube_events]}
 
     def ground_truth_yaml(self) -> str:
         """:meth:`ground_truth` in the problem format (a scene file; ``loose_tubes`` as an extra key)."""
@@ -637,7 +776,7 @@ class SimWorld:
         racks = [RackProblem(name=e["name"], rack_type=e["rack_type"], state=e["state"], goal=e["goal"],
                              raw=MappingProxyType({"pose": e["pose"]})) for e in gt["racks"]]
         problem = Problem(racks=tuple(racks), tube_types=MappingProxyType(gt["tube_types"]),
-                          extra=MappingProxyType({"loose_tubes": gt["loose_tubes"]}))
+                          extra=MappingProxyType({"loose_tubes": gt["loose_tubes"], "tube_events": gt["tube_events"]}))
         return problem_to_yaml(problem)
 
     def close(self) -> None:

@@ -87,7 +87,10 @@ def test_every_path_is_within_limits_collision_free_and_upright(default_planned,
                     T = kin[step.arm].fk_batch(wp)
                     xy = T[:, :2, 3] - T[0, :2, 3]
                     assert np.max(np.hypot(xy[:, 0], xy[:, 1])) < 1e-3
-                    assert abs(abs(T[-1, 2, 3] - T[0, 2, 3]) - cfg.motion.linear_length_m) < 1e-3
+                    assert abs(abs(T[-1, 2, 3] - T[0, 2, 3]) - planner.linear_m) < 1e-3
+                    # the held tube's bottom clears the tallest cap before (after) any sideways motion
+                    tallest = max(t.height_m for t in tube_types.values())
+                    assert planner.linear_m >= max(cfg.motion.linear_length_m, tallest + cfg.motion.lift_clearance_m) - 1e-12
                 q[step.arm] = wp[-1]
         assert all(np.allclose(q[a], cell.home_rad[a]) for a in Arm), "the plan ends at home"
     finally:

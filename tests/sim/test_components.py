@@ -63,3 +63,38 @@ def test_bad_entries_name_the_entry(entries, words):
 def test_a_factory_result_must_be_a_component():
     with pytest.raises(ConfigError, match="no tick"):
         build_components(parse_component_specs([f"{FIX}:make_not_a_component"]), object())
+
+
+def test_the_tube_watch_component_samples_every_n_ticks_and_keeps_events_until_reported():
+    from yumi_sim.cell_components import tube_watch_component
+
+    class World:
+        def __init__(self):
+            self.calls = []
+
+        def watch_tubes(self, during=None):
+            self.calls.append(during)
+            return ("event",) if len(self.calls) == 2 else ()
+
+    world = World()
+    ctx = type("Ctx", (), {"world": world, "params": {"every_ticks": 3}})()
+    watch = tube_watch_component(ctx)
+    watch.during = "move 1"
+    for k in range(9):
+        watch.tick(k * 0.004)
+    assert world.calls == ["move 1"] * 3 and watch.pending == ["event"]
+    seen = []
+    watch.report = seen.append
+    world.calls = [None]  # the next sample reports again
+    for k in range(3):
+        watch.tick(k * 0.004)
+    assert seen == ["event"]
+
+
+@pytest.mark.parametrize("every", [0, 251, 2.5, True, "5"])
+def test_the_tube_watch_component_refuses_a_bad_sampling_period(every):
+    from yumi_sim.cell_components import tube_watch_component
+
+    ctx = type("Ctx", (), {"world": None, "params": {"every_ticks": every}})()
+    with pytest.raises(ConfigError, match="tube_watch.params.every_ticks"):
+        tube_watch_component(ctx)

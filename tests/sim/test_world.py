@@ -254,3 +254,82 @@ tube_types: {{"1": blue_cap_16x100, "2": red_cap_13x75, "3": purple_cap_15x90}}
     with SimWorld(scene) as world:
         world.step(25)
         assert world.ground_truth()["racks"][0]["state"] == tuple(rows)
+
+
+def _watched(world, every=25):
+    """Make ``world.step`` sample the tube watch every ``every`` ticks, as the tube_watch component does."""
+    plain, count = world.step, [0]
+
+    def step(n=1):
+        for _ in range(int(n)):
+            plain(1)
+            count[0] += 1
+            if count[0] % every == 0:
+                world.watch_tubes("the test's motion")
+
+    world.step = step
+    world.watch_tubes()  # the starting picture
+
+
+def test_the_tube_watch_sees_nothing_in_a_clean_pick_and_place(world):
+    _watched(world)
+    arm, tid = Arm.RIGHT, "main_2_6"
+    above, at = _pick(world, arm, tid)
+    _move_linear(world, arm, above, 1.0)
+    _move_linear(world, arm, at, 1.0)
+    world.command_fingers(arm, 0.03, 15.0)
+    world.step(100)
+    _move_linear(world, arm, above, 1.0)
+    assert world.tube_events == () and world.ground_truth()["tube_events"] == []
+
+
+def test_the_tube_watch_reports_a_slipped_tube_and_where_it_came_from(world):
+    arm, tid = Arm.RIGHT, "main_2_6"
+    above, _ = _pick(world, arm, tid)
+    _watched(world)
+    _move_linear(world, arm, above, 1.0)
+    _move_linear(world, arm, np.asarray(above) + [0.0, -0.15, -0.08], 1.5)
+    assert world.tube_events == ()
+    world.release_grasp(arm)
+    world.step(400)
+    (event,) = world.tube_events
+    assert (event.tube_id, event.type_char, event.came_from, event.during) == (tid, "1", "the right gripper", "the test's motion")
+    assert event.xyz_world_m[2] < 0.3 and "came out of the right gripper without being held" in event.message()
+    assert world.ground_truth()["tube_events"] == [event.to_dict()]
+
+
+def test_the_tube_watch_names_the_link_that_knocks_a_tube_over(world):
+    # the closed fingers swept sideways along row 2 at cap height, from main_2_6 past main_2_9
+    arm, tid = Arm.RIGHT, "main_2_9"
+    bottom, _ = world.tube_pose_world("main_2_6")
+    tt = world.tubes["main_2_6"].tube_type
+    cap = bottom + [0.0, 0.0, tt.height_m - 0.01]
+    seed = [0.5, -1.0, -1.5, 0.3, 0.5, 1.0, 0.0]
+    start = cap + [0.0, 0.04, 0.0]
+    q = solve_tcp_down(world, arm, start + [0, 0, 0.1], seed_rad=seed)
+    assert q is not None
+    world.command_fingers(arm, 0.0, 15.0)
+    _move(world, arm, q, 2.0)
+    _move_linear(world, arm, start, 1.0)
+    _watched(world)
+    _move_linear(world, arm, cap + [0.0, -0.06, 0.0], 0.6)
+    world.step(500)
+    events = {e.tube_id: e for e in world.tube_events if e.kind == "out"}
+    assert tid in events, [e.message() for e in world.tube_events]
+    e = events[tid]
+    assert e.came_from == "main[2,9]" and e.tilt_deg > 15 and e.during == "the test's motion"
+    assert (e.touched_by or "").startswith("gripper_r_finger"), e.message()
+    assert 0.0 <= e.touched_ago_s < 1.0
+    assert world.ground_truth()["racks"][0]["state"][2][9] == "."
+
+
+def test_the_tube_watch_reports_a_tube_leaning_in_its_hole_once(world):
+    world.watch_tubes()
+    tid = "main_2_6"
+    pos, _ = pb.getBasePositionAndOrientation(world.tubes[tid].body_id, physicsClientId=world.client)
+    lean = pb.getQuaternionFromEuler([0.12, 0.0, 0.0])  # about 7 deg: resting on something, as on a neighbour's cap
+    pb.resetBasePositionAndOrientation(world.tubes[tid].body_id, pos, lean, physicsClientId=world.client)
+    (event,) = world.watch_tubes("leaning")
+    assert (event.kind, event.tube_id, event.came_from) == ("lean", tid, "main[2,6]")
+    assert event.tilt_deg == pytest.approx(6.9, abs=0.2) and "leans 7 deg in main[2,6]" in event.message()
+    assert world.watch_tubes() == ()  # still leaning: reported once
