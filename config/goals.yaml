@@ -32,6 +32,19 @@ rows_5x10: |
   2 2 2 2 2 2 2 2 2 2
   . . . . . . . . . .
   3 3 3 3 3 3 3 3 3 3
+default_with_buffer:       # two racks: `default` in `source`, `target` behind it an empty buffer (config/scenes/buffer.yaml)
+  source: |
+    1 1 . . 2 2 . . 3 3
+    1 1 . . 2 2 . . 3 3
+    1 1 . . 2 2 . . 3 3
+    1 1 . . 2 2 . . 3 3
+    1 1 . . 2 2 . . 3 3
+  target: |                # `.` everywhere: no tube may end here; temporary placements only
+    . . . . . . . . . .
+    . . . . . . . . . .
+    . . . . . . . . . .
+    . . . . . . . . . .
+    . . . . . . . . . .
 separate_into_target:      # two racks: type 1 stays in `source`, type 2 goes to `target`
   source: |
     1 1 1 1 1 1 1 1 1 1

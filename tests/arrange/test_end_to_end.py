@@ -62,6 +62,27 @@ def test_arrange_by_rosservice_matches_the_goal_by_ground_truth(cell):
     assert again["success"] and again["n_moves"] == 0 and "already arranged" in again["message"]
 
 
+BUFFER_SCENE = REPO / "tests" / "arrange" / "data" / "buffer_small.yaml"
+
+
+def test_a_rack_is_arranged_through_an_empty_buffer_rack_that_ends_empty(ros_master, tmp_path):
+    """Two racks in front of the robot, the one behind an empty buffer (goal '.' everywhere)."""
+    with CellSession(BUFFER_SCENE, home=tmp_path, env=ros_master, master_uri=ros_master["ROS_MASTER_URI"]) as cell:
+        res = cell.rosservice("/tube_exec/arrange", "{goal_pattern: default_with_buffer}")
+        assert res["success"], res["message"]
+        truth = cell.ground_truth()
+        racks = {r["name"]: rows_of(r["state"]) for r in truth["racks"]}
+        assert goal_met_rows(racks["source"], ["11..22..33"] * 5), racks
+        assert racks["target"] == ["." * 10] * 5, racks
+        assert tubes_accounted(truth) == 11 and not truth["loose_tubes"]
+        assert truth["tube_events"] == [], [e["message"] for e in truth["tube_events"]]
+        moves = [json.loads(line) for line in cell.tube_log.read_text().splitlines()]
+        moves = [m for m in moves if m["record"] == "move"]
+        into = [m for m in moves if m["to"]["rack"] == "target"]
+        out = [m for m in moves if m["from"]["rack"] == "target"]
+        assert into and len(into) == len(out) and all(m["outcome"] == "placed" for m in moves)
+
+
 def test_action_cancel_stops_safely_and_loses_no_tube(cell):
     """tube-arrange (the action client with its progress bar); Ctrl-C during the first move."""
     import signal
