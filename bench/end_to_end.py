@@ -8,7 +8,9 @@ and logs), calls ``/tube_exec/arrange`` as an operator would and judges the resu
 simulator's ground truth. Prints two markdown tables:
 
 1. scenes without faults: success %, moves, re-plans, tubes per hour (moves / wall time of the
-   arrange call), the planning share of that time (from the tube log's job summary);
+   arrange call), the planning share of that time (from the tube log's job summary), and what
+   the simulator's tube watch saw: tubes knocked out of their holes, tubes left leaning (each
+   printed with what touched it last and the move under way);
 2. the fault matrix: per kind, recovered % (arranged by ground truth), safely failed % (a failure
    with its reason and every tube accounted for), lost tubes.
 
@@ -99,13 +101,16 @@ class Screen:
 
 
 def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = None, arm_policy: str = "both",
-             plan_ahead: bool = True) -> dict:
+             plan_ahead: bool = True, lift_clearance_m: float | None = None) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     scene = work / "scene.yaml"
     scene.write_text(scene_text)
     n = sum(ch in "123456789" for ch in yaml.safe_load(scene_text)["racks"][0]["state"])
     out: dict = {"n_tubes": n}
-    with CellSession(scene, home=work / "cell", config={"arrange.yaml": {"arrange": {"plan_ahead": plan_ahead}}}) as cell:
+    config: dict = {"arrange.yaml": {"arrange": {"plan_ahead": plan_ahead}}}
+    if lift_clearance_m is not None:
+        config["planner.yaml"] = {"motion": {"lift_clearance_m": lift_clearance_m}}
+    with CellSession(scene, home=work / "cell", config=config) as cell:
         if fault is not None:
             kind, at_move, params = fault
             inj = cell.rosservice("/yumi_sim/inject_fault", f"{{kind: {kind}, at_move: {at_move}, params_yaml: '{params}'}}")
@@ -124,7 +129,8 @@ def run_once(scene_text: str, work: Path, fault: tuple[str, int, str] | None = N
                accounted=tubes_accounted(truth), planning_s=last.get("planning_s", 0.0),
                planning_ahead_s=last.get("planning_ahead_s", 0.0),
                recognising_s=last.get("recognising_s", 0.0),
-               executing_s=last.get("executing_s", 0.0))
+               executing_s=last.get("executing_s", 0.0),
+               events=list(truth.get("tube_events") or []))
     return out
 
 
@@ -146,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plan-ahead", default="on", choices=("on", "off", "both"),
                     help="arrange.plan_ahead in the cell's config; both: each fault-free scene with it off, then "
                          "on, and a paired comparison table")
+    ap.add_argument("--lift-clearance-m", type=float, default=None,
+                    help="planner.motion.lift_clearance_m of the fault-free scenes (default: config/planner.yaml's; "
+                         "0 gives the lifts of before 2026-12-14, 10 cm)")
     args = ap.parse_args(argv)
     kinds = [k for k in args.kinds.split(",") if k]
     root = Path(tempfile.mkdtemp(prefix="bench_e2e_"))
@@ -165,18 +174,20 @@ def main(argv: list[str] | None = None) -> int:
             text = make_scene(seed, n)
         for mode in (modes if i % 2 == 0 else modes[::-1]):  # alternate the order: drift in load cancels
             r = run_once(text, root / f"scene{i}{'_ahead' if mode else ''}", arm_policy=args.arm_policy,
-                         plan_ahead=mode)
+                         plan_ahead=mode, lift_clearance_m=args.lift_clearance_m)
             rows[mode].append(r)
             print(f"  scene {i}: {n} tubes, plan ahead {'on' if mode else 'off'}: {'ok' if r['arranged'] else 'FAILED'} "
                   f"{r['n_moves']} moves, {r['n_replans']} re-plans, {r['wall_s']:.0f} s (recognising "
                   f"{r['recognising_s']:.0f} s, planning {r['planning_s']:.1f} s + {r['planning_ahead_s']:.1f} s "
                   f"ahead, executing {r['executing_s']:.0f} s): {r['message'][:120]}", flush=True)
+            for e in r["events"]:  # the simulator's tube watch: tubes knocked out of a hole, or leaning
+                print(f"    tube watch: {e['message']}", flush=True)
     if args.scenes:
         print(f"\n{replaced} drawn scene(s) proved infeasible by the planner (a frozen cluster of tubes or a goal region "
               "the gripper cannot fill) were replaced by the next draw of the same size.")
         print("\n| scenes | tubes | arm policy | plan ahead | arranged (ground truth) | moves median | re-plans median "
-              "| tubes/hour median | planning share median |")
-        print("|---|---|---|---|---|---|---|---|---|")
+              "| tubes/hour median | planning share median | tube watch: out / leaning (scenes) |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         for mode in modes:
             rs = rows[mode]
             ok = [r for r in rs if r["arranged"]]
@@ -185,7 +196,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {len(rs)} | {args.min_tubes}-{args.max_tubes} | {args.arm_policy} | {'on' if mode else 'off'} | "
                   f"{pct(len(ok), len(rs))} | {statistics.median([r['n_moves'] for r in rs]):.0f} | "
                   f"{statistics.median([r['n_replans'] for r in rs]):.0f} | {statistics.median(tph) if tph else 0:.0f} | "
-                  f"{100 * statistics.median(share) if share else 0:.0f} % |")
+                  f"{100 * statistics.median(share) if share else 0:.0f} % | "
+                  f"{sum(e['kind'] == 'out' for r in rs for e in r['events'])} / "
+                  f"{sum(e['kind'] == 'lean' for r in rs for e in r['events'])} "
+                  f"({sum(1 for r in rs if r['events'])}) |")
         if len(modes) == 2:
             pairs = [(a, b) for a, b in zip(rows[False], rows[True]) if a["arranged"] and b["arranged"]]
             if pairs:
