@@ -147,6 +147,10 @@ class Executor(Protocol):
 
     def recover(self) -> tuple[bool, str]: ...
 
+    def home(self) -> tuple[bool, str]:
+        """Both arms home (out of the sensor's view) where they are not; (ok, why not)."""
+        ...
+
 
 @dataclass(frozen=True)
 class ArrangeRequest:
@@ -570,6 +574,14 @@ class ArrangeJob:
                                     n_moves, n_replans, faults, self._recognise(n_replans, n_tubes_start))
             if interrupted:
                 n_replans += 1
+            else:
+                # Every move ran. A plan's last move normally ends at home; one that does not (a
+                # repair of one move) would leave an arm over the racks, hiding holes from the sensor.
+                ok, why = self._executor.home()
+                if not ok:
+                    return self._report(job_id, t0, False,
+                                        f"the arms did not go home before the last look: {why}; stopped safely",
+                                        n_moves, n_replans, faults, obs)
             self._progress("verify", -1, n_planned, n_replans, "looking again")
             obs = self._recognise(n_replans, n_tubes_start)
             if not interrupted and obs.ok and not goal_met(obs.racks, goals):

@@ -258,12 +258,29 @@ class CellExecutor:
         for arm in Arm:
             if self.mx.holding.get(arm):
                 return False, f"the {arm.value} arm still holds a tube and has no way back"
+        why = self._home_arms()
+        if why:
+            return False, why
+        return True, "EGM running, grippers ready, both arms home"
+
+    def home(self) -> tuple[bool, str]:
+        """Both arms home, out of the sensor's view, where they are not already (within 0.005 rad);
+        (ok, why not). For the look after the last move of a plan that did not end at home."""
+        with self._lock:
+            for arm in Arm:
+                if self.mx.holding.get(arm):
+                    return False, f"the {arm.value} arm holds a tube"
+            why = self._home_arms()
+            return (not why), why
+
+    def _home_arms(self) -> str:
+        for arm in Arm:
             q = self.loop.snapshot(arm).feedback_q_rad
             if np.max(np.abs(np.asarray(q) - np.asarray(self._home[arm]))) > 0.005:
                 res = self.mx.move_to(arm, self._home[arm])
                 if not res.success:
-                    return False, f"{arm.value} arm home: {res.reason}"
-        return True, "EGM running, grippers ready, both arms home"
+                    return f"{arm.value} arm home: {res.reason}"
+        return ""
 
     def _retreat(self, move: MovePlan, out: Any) -> str:
         arm = move.arm

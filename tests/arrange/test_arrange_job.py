@@ -40,9 +40,11 @@ class Cell:
         self.unexpected: tuple[str, ...] = ()
         self.phantom: tuple[str, int, int, str] | None = None
         self.recovered = 0
+        self.calls: list[str] = []  # execute / home / recognise, in order
 
     # Perception
     def recognise(self) -> Observation:
+        self.calls.append("recognise")
         racks = dict(self.racks)
         if self.phantom is not None:
             name, r, c, t = self.phantom
@@ -56,6 +58,7 @@ class Cell:
 
     # Executor
     def execute(self, move: MovePlan, cancel: threading.Event) -> StepOutcome:
+        self.calls.append("execute")
         k = self.attempts
         self.attempts += 1
         fault = self.faults.get(k)
@@ -91,6 +94,10 @@ class Cell:
     def recover(self):
         self.recovered += 1
         return True, "session restarted, arm home"
+
+    def home(self):
+        self.calls.append("home")
+        return True, "both arms home"
 
 
 class TaskOnlyPlanner:
@@ -154,6 +161,22 @@ def test_arranges_and_logs_every_tube(tmp_path):
     assert len(moves) == report.n_moves > 0 and all(m["outcome"] == "placed" for m in moves)
     assert log[-1]["record"] == "job" and log[-1]["success"] is True
     assert report.n_replans == 0 and report.faults == ()
+    # the arms go home after the last move, before vision looks again (an arm over a rack hides holes)
+    last = max(i for i, c in enumerate(cell.calls) if c == "execute")
+    assert cell.calls[last + 1:last + 3] == ["home", "recognise"]
+
+
+def test_arms_that_cannot_go_home_before_the_last_look_stop_the_job_safely(tmp_path):
+    class Stuck(Cell):
+        def home(self):
+            self.calls.append("home")
+            return False, "right arm home: joint 2 overload"
+
+    cell = Stuck({"main": START})
+    report = job(cell, TaskOnlyPlanner(), tmp_path).run(ArrangeRequest("halves"))
+    assert not report.success and report.message == (
+        "the arms did not go home before the last look: right arm home: joint 2 overload; stopped safely")
+    assert cell.calls[-1] == "home"  # nothing moved or looked after it
 
 
 @pytest.mark.parametrize(
