@@ -2,7 +2,7 @@
 # (nearer the robot), goal `default` (two columns per type); `target` (behind it) is empty and
 # its goal is `.` in every hole, so no tube may end there: it is room for temporary placements
 # only. The combined planner arranges `source` in 22 moves, 2 tubes going through the buffer;
-# the same rack alone takes it 30 moves (README, "Operating"). The rack names are the ones vision
+# the same rack alone takes it 29-30 moves (README, "Operating it"). The rack names are the ones vision
 # gives two racks at these places (config/vision.yaml, rack.names.2). Frames and units as in
 # default.yaml. `make demo`-style run:
 #   .venv/bin/python -m launch_py.demo --scene config/scenes/buffer.yaml
