@@ -15,8 +15,9 @@ every tick), and never for longer than a snapshot or a flag.
   ``/yumi_sim/restart_egm``, the stand-in for the controller's RWS restart of RAPID and EGM.
 - ``tube_watch_component`` (params ``every_ticks``) + ``tube_watch_ros``: every few ticks,
   :meth:`yumi_sim.world.SimWorld.watch_tubes`; each tube that comes out of a hole or a gripper
-  without being held is logged as a warning with what touched it last and the executive's move
-  at that time (from ``/tube_exec/progress``), and kept for the ground truth (``tube_events``).
+  without being held, or leans in its hole, is logged as a warning with what touched it last and
+  the executive's move at that time (from ``/tube_exec/progress``), and kept for the ground truth
+  (``tube_events``).
 """
 
 from __future__ import annotations
