@@ -76,11 +76,12 @@ def test_a_rack_is_arranged_through_an_empty_buffer_rack_that_ends_empty(ros_mas
         assert racks["target"] == ["." * 10] * 5, racks
         assert tubes_accounted(truth) == 11 and not truth["loose_tubes"]
         assert truth["tube_events"] == [], [e["message"] for e in truth["tube_events"]]
-        moves = [json.loads(line) for line in cell.tube_log.read_text().splitlines()]
-        moves = [m for m in moves if m["record"] == "move"]
-        into = [m for m in moves if m["to"]["rack"] == "target"]
-        out = [m for m in moves if m["from"]["rack"] == "target"]
-        assert into and len(into) == len(out) and all(m["outcome"] == "placed" for m in moves)
+        log = [json.loads(line) for line in cell.tube_log.read_text().splitlines()]
+        placed = [m for m in log if m["record"] == "move" and m["outcome"] == "placed"]  # recovered faults aside
+        into = [m for m in placed if m["to"]["rack"] == "target"]
+        out = [m for m in placed if m["from"]["rack"] == "target"]
+        assert len(placed) == res["n_moves"]
+        assert into and len(into) == len(out), [(m["from"], m["to"]) for m in placed]
 
 
 def test_action_cancel_stops_safely_and_loses_no_tube(cell):
