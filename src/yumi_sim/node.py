@@ -22,6 +22,7 @@ SIGINT or SIGTERM stop it cleanly (exit 0).
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import signal
 import sys
@@ -238,6 +239,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             except (PermissionError, OSError) as exc:
                 rospy.logwarn("yumi_sim: physics thread keeps normal scheduling (%s)", exc)
             sys.setswitchinterval(0.001)
+        # Everything built so far (rospy, pybullet, numpy, the world) is long-lived: keep it out of
+        # the collector's full passes, so that a collection triggered by the per-tick work (the
+        # tube watch, the EGM codec) scans only what was made since and never stalls the servo loop.
+        gc.collect()
+        gc.freeze()
         stats = run_realtime(cell, 1.0 / cfg.time_step_s, stop, max_catch_up_s=cfg.max_catch_up_s, monitor=monitor)
         rospy.loginfo("yumi_sim: stopping; real-time factor %.3f over %.1f s (%d late ticks, %d resyncs)",
                       stats.rtf, stats.wall_s, stats.late_ticks, stats.resyncs)

@@ -230,6 +230,7 @@ class SimWorld:
         self._tube_by_body = {t.body_id: t for t in tubes.values()}
         self._watch_where: dict[str, str] | None = None  # tube id -> where the last watch sample saw it
         self._last_touch: dict[str, tuple[str, float]] = {}  # tube id -> (what touched it, sim time)
+        self._touch_recent_s = -math.inf  # sim time of the latest touch by the robot or a held tube
         self._tube_events: list[TubeEvent] = []
         self._leaning: set[str] = set()  # tubes in a hole the last watch sample saw leaning
         # Let the tubes settle onto the hole floors, then put them to sleep: a sleeping tube
@@ -672,17 +673,23 @@ class SimWorld:
         """What touches each tube now (the tube watch, every tick once :meth:`watch_tubes` ran):
         robot links, tubes held by a gripper, and tubes the robot touched within the last second."""
         cid, t = self.client, self._sim_time_s
+        contacts = pb.getContactPoints(bodyA=self.robot_id, physicsClientId=cid)
+        holding = any(g.held is not None for g in self._grasp.values())
+        if not contacts and not holding and t - self._touch_recent_s > 1.0:
+            return  # the usual tick: nothing touched, nothing held, nothing pushed lately (no allocation)
         held = {g.held: arm for arm, g in self._grasp.items() if g.held is not None}
         by_body = self._tube_by_body
-        for c in pb.getContactPoints(bodyA=self.robot_id, physicsClientId=cid):
+        for c in contacts:
             tube = by_body.get(c[2])
             if tube is not None and tube.tube_id not in held:
                 self._last_touch[tube.tube_id] = (self._link_name.get(c[3], f"robot link {c[3]}"), t)
+                self._touch_recent_s = t
         for tube_id, arm in held.items():
             for c in pb.getContactPoints(bodyA=self.tubes[tube_id].body_id, physicsClientId=cid):
                 other = by_body.get(c[2])
                 if other is not None and other.tube_id not in held:
                     self._last_touch[other.tube_id] = (f"tube {tube_id} held by the {arm.value} gripper", t)
+                    self._touch_recent_s = t
         # one level of pushing: a tube the robot touched within the last second touching another
         for tube_id, (who, when) in list(self._last_touch.items()):
             if t - when > 1.0 or " pushed by " in who or tube_id in held:
