@@ -240,8 +240,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 rospy.logwarn("yumi_sim: physics thread keeps normal scheduling (%s)", exc)
             sys.setswitchinterval(0.001)
         # Everything built so far (rospy, pybullet, numpy, the world) is long-lived: keep it out of
-        # the collector's full passes, so that a collection triggered by the per-tick work (the
-        # tube watch, the EGM codec) scans only what was made since and never stalls the servo loop.
+        # the collector's full passes, so that a collection triggered by per-tick work scans only
+        # what was made since, not the whole heap, while it holds the servo loop.
         gc.collect()
         gc.freeze()
         stats = run_realtime(cell, 1.0 / cfg.time_step_s, stop, max_catch_up_s=cfg.max_catch_up_s, monitor=monitor)

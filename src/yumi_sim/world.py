@@ -229,7 +229,8 @@ class SimWorld:
         self.tubes: Mapping[str, SimTube] = MappingProxyType(tubes)
         self._tube_by_body = {t.body_id: t for t in tubes.values()}
         self._watch_where: dict[str, str] | None = None  # tube id -> where the last watch sample saw it
-        self._last_touch: dict[str, tuple[str, float]] = {}  # tube id -> (what touched it, sim time)
+        # tube id -> (what touched it, sim time, whether the robot or a held tube did it directly)
+        self._last_touch: dict[str, tuple[str, float, bool]] = {}
         self._touch_recent_s = -math.inf  # sim time of the latest touch by the robot or a held tube
         self._tube_events: list[TubeEvent] = []
         self._leaning: set[str] = set()  # tubes in a hole the last watch sample saw leaning
@@ -636,6 +637,10 @@ class SimWorld:
         return np.asarray(ls[4]), np.asarray(ls[5])
 
     # ------------------------------------------------------------------------ ground truth
+    def _holders(self) -> dict[str, Arm]:
+        """tube id -> the arm whose gripper holds it, for the tubes held now."""
+        return {g.held: arm for arm, g in self._grasp.items() if g.held is not None}
+
     def _tube_holes(self) -> dict[str, tuple[str, int, int]]:
         """tube id -> (rack, row, col) for every tube standing in a hole and not held."""
         return self._tube_holes_and_tilts()[0]
@@ -644,7 +649,7 @@ class SimWorld:
         """:meth:`_tube_holes`, and the tilt of each of those tubes from its rack's axis [rad]."""
         cfg = self._cfg
         tilts: dict[str, float] = {}
-        held = {g.held for g in self._grasp.values() if g.held is not None}
+        held = self._holders()
         inv = {name: np.linalg.inv(self.T_world_rack(name)) for name in self._racks}
         out: dict[str, tuple[str, int, int]] = {}
         for tube in self.tubes.values():
@@ -677,29 +682,29 @@ class SimWorld:
         holding = any(g.held is not None for g in self._grasp.values())
         if not contacts and not holding and t - self._touch_recent_s > 1.0:
             return  # the usual tick: nothing touched, nothing held, nothing pushed lately (no allocation)
-        held = {g.held: arm for arm, g in self._grasp.items() if g.held is not None}
+        held = self._holders()
         by_body = self._tube_by_body
         for c in contacts:
             tube = by_body.get(c[2])
             if tube is not None and tube.tube_id not in held:
-                self._last_touch[tube.tube_id] = (self._link_name.get(c[3], f"robot link {c[3]}"), t)
+                self._last_touch[tube.tube_id] = (self._link_name.get(c[3], f"robot link {c[3]}"), t, True)
                 self._touch_recent_s = t
         for tube_id, arm in held.items():
             for c in pb.getContactPoints(bodyA=self.tubes[tube_id].body_id, physicsClientId=cid):
                 other = by_body.get(c[2])
                 if other is not None and other.tube_id not in held:
-                    self._last_touch[other.tube_id] = (f"tube {tube_id} held by the {arm.value} gripper", t)
+                    self._last_touch[other.tube_id] = (f"tube {tube_id} held by the {arm.value} gripper", t, True)
                     self._touch_recent_s = t
         # one level of pushing: a tube the robot touched within the last second touching another
-        for tube_id, (who, when) in list(self._last_touch.items()):
-            if t - when > 1.0 or " pushed by " in who or tube_id in held:
+        for tube_id, (who, when, direct) in list(self._last_touch.items()):
+            if t - when > 1.0 or not direct or tube_id in held:
                 continue
             for c in pb.getContactPoints(bodyA=self.tubes[tube_id].body_id, physicsClientId=cid):
                 other = by_body.get(c[2])
                 if other is not None and other.tube_id not in held and other.tube_id != tube_id:
                     mine = self._last_touch.get(other.tube_id)
                     if mine is None or mine[1] < when:
-                        self._last_touch[other.tube_id] = (f"tube {tube_id} pushed by {who}", t)
+                        self._last_touch[other.tube_id] = (f"tube {tube_id} pushed by {who}", t, False)
 
     def watch_tubes(self, during: str | None = None) -> tuple[TubeEvent, ...]:
         """One sample of the tube watch: the tubes that came out of a hole or a gripper since the last one.
@@ -718,7 +723,7 @@ class SimWorld:
         """
         self._check_open()
         t = self._sim_time_s
-        held = {g.held: arm for arm, g in self._grasp.items() if g.held is not None}
+        held = self._holders()
         holes, tilts = self._tube_holes_and_tilts()
         where = {tid: f"{r}[{row},{col}]" for tid, (r, row, col) in holes.items()}
         where.update({tid: f"the {arm.value} gripper" for tid, arm in held.items()})
@@ -767,7 +772,7 @@ class SimWorld:
             racks.append({"name": name, "rack_type": rack.rack_type.name,
                           "state": tuple("".join(row) for row in grids[name]), "goal": rack.goal,
                           "pose": {"xyz": [round(v, 6) for v in xyz], "rpy": [round(v, 6) for v in rpy]}})
-        held_by = {g.held: arm.value for arm, g in self._grasp.items() if g.held is not None}
+        held_by = {tid: arm.value for tid, arm in self._holders().items()}
         loose = []
         for tid in sorted(set(self.tubes) - set(holes)):
             bottom, _ = self.tube_pose_world(tid)

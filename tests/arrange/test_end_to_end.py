@@ -42,7 +42,7 @@ GOAL_ROWS = ["11......22"] * 5
 def test_arrange_by_rosservice_matches_the_goal_by_ground_truth(cell):
     res = cell.rosservice("/tube_exec/arrange", f"{{goal_pattern: {GOAL}}}")
     assert res["success"], res["message"]
-    # No fault but one: since 2026-12-14 the clean-clone runs of `make test` often see the
+    # No fault but one: since 2026-12-14 the clean-clone runs of `make test` (4 of 4) see the
     # simulator's servo loop stall > 100 ms once around this first job's first move (two resyncs),
     # an egm_timeout that the job recovers from; the cause is not found yet (README, "Not done yet").
     assert res["n_moves"] >= 2 and set(res["faults"]) <= {"egm_timeout"}, res["faults"]
