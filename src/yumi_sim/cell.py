@@ -14,6 +14,7 @@ injectable so the loop is tested with a fake clock.
 
 from __future__ import annotations
 
+import resource
 import threading
 import time
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ import numpy as np
 
 from tube_common.errors import StateError, TubeError
 
-__all__ = ["Component", "SimCell", "JointSnapshot", "RealtimeStats", "RealtimeMonitor", "run_realtime"]
+__all__ = ["Component", "SimCell", "JointSnapshot", "RealtimeStats", "RealtimeMonitor", "StallReport", "run_realtime"]
 
 
 class Component(Protocol):
@@ -66,11 +67,21 @@ class SimCell:
         world: a ``yumi_sim.world.SimWorld`` (or anything with ``step``, ``sim_time_s``,
             ``time_step_s``, ``joint_state`` and ``close``).
         components: run in this order every tick, before the physics step.
+        names: the components' names for :meth:`last_tick_profile` (default: their class names).
+        clock: times the parts of a tick [s].
     """
 
-    def __init__(self, world: _World, components: Sequence[Component] = ()) -> None:
+    def __init__(self, world: _World, components: Sequence[Component] = (), *,
+                 names: Sequence[str] | None = None, clock: Callable[[], float] = time.perf_counter) -> None:
         self.world = world
+        self._clock = clock
         self._components: list[Component] = list(components)
+        self._names: list[str] = list(names) if names is not None else [type(c).__name__ for c in self._components]
+        if len(self._names) != len(self._components):
+            raise TubeError(f"{len(self._names)} names for {len(self._components)} components")
+        #: the latest tick's durations [s]: waiting for the lock, each component, the physics step
+        #: (overwritten in place every tick; read through :meth:`last_tick_profile`).
+        self._profile: list[float] = [0.0] * (len(self._components) + 2)
         self.lock = threading.RLock()
         self._snapshot_lock = threading.Lock()
         self._snapshot: JointSnapshot | None = None
@@ -87,23 +98,39 @@ class SimCell:
         """The components, in tick order."""
         return tuple(self._components)
 
-    def add(self, component: Component) -> None:
+    def add(self, component: Component, name: str | None = None) -> None:
         """Append a component (runs after the existing ones)."""
         with self.lock:
             if self._closed:
                 raise StateError("the cell is closed")
             self._components.append(component)
+            self._names.append(name or type(component).__name__)
+            self._profile = [0.0] * (len(self._components) + 2)
 
     def tick(self) -> None:
         """One control period: every component acts, then the physics advances one time step."""
+        clock = self._clock
+        profile = self._profile
+        t = clock()
         with self.lock:
             if self._closed:
                 raise StateError("the cell is closed")
+            t1 = clock()
+            profile[0] = t1 - t
             now = self.world.sim_time_s
-            for component in self._components:
+            for i, component in enumerate(self._components, 1):
                 component.tick(now)
+                t, t1 = t1, clock()
+                profile[i] = t1 - t
             self.world.step()
             self._record_snapshot()
+            profile[-1] = clock() - t1
+
+    def last_tick_profile(self) -> tuple[tuple[str, float], ...]:
+        """Where the latest tick's time went [s]: ``lock`` (waiting for :attr:`lock`), each
+        component by name, ``physics`` (the step and the joint snapshot)."""
+        names = ["lock", *self._names, "physics"]
+        return tuple(zip(names, self._profile))
 
     def _record_snapshot(self) -> None:
         q, dq, tau = self.world.joint_state()
@@ -198,6 +225,52 @@ class RealtimeMonitor:
             )
 
 
+@dataclass(frozen=True)
+class StallReport:
+    """Why the loop fell more than ``max_catch_up_s`` behind (one resync): for finding the cause.
+
+    Attributes:
+        tick: index of the tick about to run.
+        late_s: how far behind the deadline grid the loop was [s].
+        previous_tick_s: how long the tick before took [s], and ``previous_profile`` where
+            that time went (:meth:`SimCell.last_tick_profile`).
+        gap_s: from the end of the tick before to now [s] (the sleep and whatever held the thread).
+        gap_cpu_s: CPU time this thread used in the gap [s]; much less than ``gap_s`` past the
+            sleep means the thread waited (for the interpreter lock, the cell lock or a core).
+        gap_major_faults: page faults that read the disk in the gap; ``gap_preemptions``:
+            involuntary context switches (a higher-priority thread took the core);
+            ``gap_waits``: voluntary ones (sleeping, waiting for a lock).
+    """
+
+    tick: int
+    late_s: float
+    previous_tick_s: float
+    previous_profile: tuple[tuple[str, float], ...]
+    gap_s: float
+    gap_cpu_s: float
+    gap_major_faults: int
+    gap_preemptions: int
+    gap_waits: int
+
+    def message(self) -> str:
+        """One line: where the time went."""
+        slow = sorted(self.previous_profile, key=lambda kv: -kv[1])[:3]
+        parts = ", ".join(f"{name} {t * 1e3:.1f} ms" for name, t in slow)
+        return (f"physics loop {self.late_s * 1e3:.0f} ms behind at tick {self.tick}: the tick before took "
+                f"{self.previous_tick_s * 1e3:.1f} ms ({parts}); then {self.gap_s * 1e3:.1f} ms until this one "
+                f"with {self.gap_cpu_s * 1e3:.1f} ms of CPU, {self.gap_major_faults} major page faults, "
+                f"{self.gap_preemptions} preemptions, {self.gap_waits} waits")
+
+
+def _thread_usage() -> tuple[float, int, int, int]:
+    """This thread's (CPU s, major faults, involuntary, voluntary context switches)."""
+    ru = resource.getrusage(_RUSAGE_THREAD)
+    return ru.ru_utime + ru.ru_stime, ru.ru_majflt, ru.ru_nivcsw, ru.ru_nvcsw
+
+
+_RUSAGE_THREAD = getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF)
+
+
 def run_realtime(
     cell: SimCell,
     rate_hz: float = 250.0,
@@ -208,6 +281,7 @@ def run_realtime(
     monitor: RealtimeMonitor | None = None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
+    on_stall: Callable[[StallReport], None] | None = None,
 ) -> RealtimeStats:
     """Tick ``cell`` at ``rate_hz`` in real time until ``stop_event`` is set (or ``max_ticks``).
 
@@ -224,6 +298,8 @@ def run_realtime(
         monitor: counters to update live (e.g. for a node that logs the real-time factor).
         clock: monotonic clock [s].
         sleep: sleeps for a duration [s].
+        on_stall: called (in the loop's thread, before it skips ahead) with a
+            :class:`StallReport` at every resync.
 
     Returns:
         The final statistics.
@@ -239,6 +315,7 @@ def run_realtime(
     mon._t0, mon._now, mon.period_s = t0, t0, period
     k = 0  # index of the next tick on the deadline grid
     base = t0
+    prev_end, prev_busy, prev_usage = t0, 0.0, _thread_usage()
     while not stop.is_set() and (max_ticks is None or mon.ticks < max_ticks):
         due = base + k * period
         now = clock()
@@ -249,6 +326,13 @@ def run_realtime(
                 continue
         lateness = now - due
         if lateness > max_catch_up_s:
+            if on_stall is not None:
+                usage = _thread_usage()
+                on_stall(StallReport(
+                    tick=mon.ticks, late_s=lateness, previous_tick_s=prev_busy,
+                    previous_profile=cell.last_tick_profile(), gap_s=now - prev_end,
+                    gap_cpu_s=usage[0] - prev_usage[0], gap_major_faults=usage[1] - prev_usage[1],
+                    gap_preemptions=usage[2] - prev_usage[2], gap_waits=usage[3] - prev_usage[3]))
             skipped = int(lateness / period)
             with mon._lock:
                 mon.resyncs += 1
@@ -258,6 +342,8 @@ def run_realtime(
         start = clock()
         cell.tick()
         end = clock()
+        if on_stall is not None:
+            prev_end, prev_busy, prev_usage = end, end - start, _thread_usage()
         mon._update(end, lateness, end - start, late=lateness > period)
         k += 1
     with mon._lock:

@@ -204,7 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"yumi-sim: {exc}", file=sys.stderr)
         rospy.signal_shutdown("component failed")
         return 1
-    cell = SimCell(world, [component for component, _ in built.values()])
+    cell = SimCell(world, [component for component, _ in built.values()], names=list(built))
     try:
         for spec in specs:
             component, ctx = built[spec.name]
@@ -244,7 +244,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # what was made since, not the whole heap, while it holds the servo loop.
         gc.collect()
         gc.freeze()
-        stats = run_realtime(cell, 1.0 / cfg.time_step_s, stop, max_catch_up_s=cfg.max_catch_up_s, monitor=monitor)
+        stats = run_realtime(cell, 1.0 / cfg.time_step_s, stop, max_catch_up_s=cfg.max_catch_up_s, monitor=monitor,
+                             on_stall=lambda report: rospy.logwarn("yumi_sim: %s", report.message()))
         rospy.loginfo("yumi_sim: stopping; real-time factor %.3f over %.1f s (%d late ticks, %d resyncs)",
                       stats.rtf, stats.wall_s, stats.late_ticks, stats.resyncs)
     except TubeError as exc:

@@ -134,6 +134,45 @@ def test_a_long_stall_resynchronises_and_counts_the_lost_time():
     assert stats.rtf < 0.5  # 0.2 s simulated in about 0.7 s
 
 
+def test_a_resync_reports_which_part_of_the_tick_before_took_the_time():
+    clock = FakeClock()
+
+    class Fast:
+        def tick(self, t):
+            clock.t += 0.0005
+
+        def close(self):
+            pass
+
+    class SlowOnce:
+        def __init__(self):
+            self.n = 0
+
+        def tick(self, t):
+            self.n += 1
+            if self.n == 10:
+                clock.t += 0.3
+
+        def close(self):
+            pass
+
+    reports = []
+    cell = SimCell(FakeWorld(clock, cost_s=0.001), [Fast(), SlowOnce()], names=["egm", "phoxi"], clock=clock)
+    stats = run_realtime(cell, 250.0, max_ticks=30, clock=clock, sleep=clock.sleep, max_catch_up_s=0.1,
+                         on_stall=reports.append)
+    assert stats.resyncs == 1 and len(reports) == 1
+    r = reports[0]
+    assert r.tick == 10 and r.late_s == pytest.approx(0.3 + 0.0015 - 0.004, abs=1e-6)
+    assert r.gap_s == pytest.approx(0.0, abs=1e-9)  # the time went inside the tick, not after it
+    assert [name for name, _ in r.previous_profile] == ["lock", "egm", "phoxi", "physics"]
+    assert r.message().startswith("physics loop 297 ms behind at tick 10: the tick before took 301.5 ms (phoxi 300.0 ms, ")
+
+
+def test_a_cell_refuses_names_that_do_not_match_its_components():
+    with pytest.raises(TubeError, match="1 names for 2 components"):
+        SimCell(FakeWorld(), [object(), object()], names=["a"])
+
+
 def test_stop_event_and_monitor():
     world = FakeWorld()
     stop = threading.Event()
