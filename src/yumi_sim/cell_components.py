@@ -8,8 +8,9 @@ every tick), and never for longer than a snapshot or a flag.
 - ``egm_component`` (params ``arm``): the EGM robot-controller emulation of one arm; its session
   sends ``EgmRobot`` to the executive's port of ``config/egm.yaml``.
 - ``can_component``: both servo grippers on a socketcand endpoint (``config/gripper.yaml``).
-- ``phoxi_component`` + ``phoxi_ros``: ``/yumi_sim/get_point_cloud``, rendered in a child
-  process (:mod:`yumi_sim.sensor_process`) from a snapshot, so physics never stalls.
+- ``phoxi_component`` + ``phoxi_ros``: ``/yumi_sim/get_point_cloud``, rendered and served by a
+  child process (:mod:`yumi_sim.sensor_process`, ROS node ``yumi_sim_phoxi``) from a snapshot
+  of this process's world, so physics never stalls and the cloud never enters this process.
 - ``faults_component`` + ``faults_ros``: ``/yumi_sim/inject_fault`` and the executive-progress
   subscription that times faults (:mod:`yumi_sim.fault_injection`), plus
   ``/yumi_sim/restart_egm``, the stand-in for the controller's RWS restart of RAPID and EGM.
@@ -89,30 +90,26 @@ def phoxi_component(ctx: Any) -> Any:
     return _Phoxi(ctx.world)
 
 
-def phoxi_ros(ctx: Any, phoxi: _Phoxi) -> None:
-    import rospy
-    from tube_arrange.srv import GetPointCloud, GetPointCloudResponse
+#: the ROS node of the PhoXi render process, which serves the scans itself
+PHOXI_NODE = "yumi_sim_phoxi"
+CLOUD_SERVICE = "/yumi_sim/get_point_cloud"
 
-    from tube_vision.conversions import cloud_to_msg
+
+def phoxi_ros(ctx: Any, phoxi: _Phoxi) -> None:
+    """The render process serves ``/yumi_sim/get_point_cloud`` as node ``yumi_sim_phoxi``; this
+    process only answers its snapshot requests (under the cell lock, well under a millisecond)."""
     from yumi_sim.sensor_process import take_snapshot
 
     cell = ctx.cell
 
-    def on_scan(_req: Any) -> Any:
+    def snapshot() -> tuple[Any, int, np.ndarray | None]:
         with cell.lock:
             snap = take_snapshot(ctx.world)
-        try:
-            points, T_world_sensor, frame_id = phoxi.process.scan(snap, next(phoxi.seeds))
-        except TubeError as exc:
-            raise rospy.ServiceException(str(exc)) from None
         extra = phoxi.phantom_source() if phoxi.phantom_source is not None else None
-        if extra is not None and len(extra):
-            R, t = T_world_sensor[:3, :3], T_world_sensor[:3, 3]
-            extra_s = ((np.asarray(extra) - t) @ R).astype(np.float32)
-            points = np.concatenate([points, extra_s])
-        return GetPointCloudResponse(cloud=cloud_to_msg(points, frame_id, rospy.Time.now()))
+        extra_world = np.asarray(extra, dtype=np.float32).reshape(-1, 3) if extra is not None and len(extra) else None
+        return snap, next(phoxi.seeds), extra_world
 
-    ctx.services = getattr(ctx, "services", []) + [rospy.Service("/yumi_sim/get_point_cloud", GetPointCloud, on_scan)]
+    phoxi.process.serve_ros(PHOXI_NODE, CLOUD_SERVICE, snapshot)
 
 
 def phantom_cap_points(world: Any, rack: str, row: int, col: int, type_char: str,

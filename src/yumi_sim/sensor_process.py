@@ -6,6 +6,13 @@ controllers for that long. Instead, a child process keeps a *mirror* of the worl
 scene built again, never stepped). For each scan the simulator takes a snapshot of every body
 pose and joint under the cell lock (well under a millisecond), sends it to the child, and the
 child poses its mirror and renders with :class:`yumi_sim.phoxi.PhoxiSim`.
+
+In the cell the child also *serves* the scans (:meth:`SensorProcess.serve_ros`): it runs the ROS
+service itself and asks the simulator only for a snapshot, so the point cloud (about 10 MB)
+never enters the simulator's process. Copying it there (unpickling it from the pipe, then
+serialising the response) held the simulator's interpreter lock for 100-170 ms per scan in
+the first cell run after a fresh `make setup` (py-spy, 2026-12-14): the physics thread waited
+and the executive's EGM watchdog fired (``egm_timeout``) before the first move.
 """
 
 from __future__ import annotations
@@ -14,14 +21,14 @@ import multiprocessing as mp
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import pybullet as pb
 
 from tube_common.errors import StateError
 
-__all__ = ["WorldSnapshot", "take_snapshot", "apply_snapshot", "SensorProcess"]
+__all__ = ["WorldSnapshot", "SnapshotSource", "take_snapshot", "apply_snapshot", "SensorProcess"]
 
 
 @dataclass(frozen=True)
@@ -62,9 +69,18 @@ def apply_snapshot(world: Any, snap: WorldSnapshot) -> None:
             pb.resetJointState(world.robot_id, j, snap.joints[name], physicsClientId=c)
 
 
-def _child(conn: Any, scene_path: str, scene_text: str | None, config_dir: str | None) -> None:
-    import os
+#: what the simulator answers when the serving child asks for a scan: the snapshot, the seed of
+#: the scan's noise, and extra points in the world frame [m] ((N, 3), or None) for the ``misdetect`` fault
+SnapshotSource = Callable[[], "tuple[WorldSnapshot, int, np.ndarray | None]"]
 
+
+def _child(conn: Any, ask: Any, scene_path: str, scene_text: str | None, config_dir: str | None) -> None:
+    import os
+    import signal
+
+    # The parent owns this process's life (close(), or EOF on the pipe when it dies): a Ctrl-C
+    # to the whole process group must not kill it halfway through a scan.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if config_dir:
         os.environ["TUBE_CONFIG_DIR"] = config_dir
     try:
@@ -80,6 +96,13 @@ def _child(conn: Any, scene_path: str, scene_text: str | None, config_dir: str |
     except Exception as exc:  # reported to the parent as one line
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return
+    render_lock = threading.Lock()  # the main loop and the ROS service share the mirror
+
+    def render(snap: WorldSnapshot, seed: int) -> Any:
+        with render_lock:
+            apply_snapshot(world, snap)
+            return sensor.acquire(np.random.default_rng(seed))
+
     while True:
         try:
             req = conn.recv()
@@ -87,14 +110,47 @@ def _child(conn: Any, scene_path: str, scene_text: str | None, config_dir: str |
             break
         if req is None:
             break
-        snap, seed = req
         try:
-            apply_snapshot(world, snap)
-            scan = sensor.acquire(np.random.default_rng(seed))
+            if req[0] == "serve":
+                _serve_ros(req[1], req[2], ask, render)
+                conn.send(("serving", None))
+                continue
+            snap, seed = req
+            scan = render(snap, seed)
             conn.send(("scan", (scan.points_sensor, scan.T_world_sensor, scan.frame_id)))
         except Exception as exc:
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
     world.close()
+
+
+def _serve_ros(node_name: str, service_name: str, ask: Any, render: Callable[[WorldSnapshot, int], Any]) -> None:
+    """In the child: become ROS node ``node_name`` and serve ``service_name``
+    (``tube_arrange/GetPointCloud``), asking the parent for each scan's snapshot over ``ask``."""
+    import rospy
+    from tube_arrange.srv import GetPointCloud, GetPointCloudResponse
+
+    from tube_vision.conversions import cloud_to_msg
+
+    ask_lock = threading.Lock()
+
+    def on_scan(_req: Any) -> Any:
+        with ask_lock:
+            ask.send("snapshot")
+            if not ask.poll(10.0):
+                raise rospy.ServiceException("the simulator gave no snapshot within 10 s")
+            kind, payload = ask.recv()
+        if kind != "snapshot":
+            raise rospy.ServiceException(f"the simulator could not take a snapshot: {payload}")
+        snap, seed, extra_world = payload
+        scan = render(snap, seed)
+        points = scan.points_sensor
+        if extra_world is not None and len(extra_world):
+            R, t = scan.T_world_sensor[:3, :3], scan.T_world_sensor[:3, 3]
+            points = np.concatenate([points, ((np.asarray(extra_world) - t) @ R).astype(np.float32)])
+        return GetPointCloudResponse(cloud=cloud_to_msg(points, scan.frame_id, rospy.Time.now()))
+
+    rospy.init_node(node_name, anonymous=False, disable_signals=True)
+    rospy.Service(service_name, GetPointCloud, on_scan)
 
 
 class SensorProcess:
@@ -114,10 +170,16 @@ class SensorProcess:
 
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_child, args=(child, scene_path, scene_text, os.environ.get("TUBE_CONFIG_DIR")),
+        self._ask, child_ask = ctx.Pipe()
+        self._proc = ctx.Process(target=_child, args=(child, child_ask, scene_path, scene_text,
+                                                      os.environ.get("TUBE_CONFIG_DIR")),
                                  name="phoxi-render", daemon=True)
         self._proc.start()
+        child.close()
+        child_ask.close()
         self._lock = threading.Lock()
+        self._answerer: threading.Thread | None = None
+        self.snapshots_served = 0
         if not self._conn.poll(start_timeout_s):
             self.close()
             raise StateError(f"the PhoXi render process did not start within {start_timeout_s} s")
@@ -141,6 +203,46 @@ class SensorProcess:
             self.scans += 1
             return payload
 
+    def serve_ros(self, node_name: str, service_name: str, snapshots: SnapshotSource, timeout_s: float = 30.0) -> None:
+        """Let the child serve scans itself as ROS node ``node_name`` on ``service_name``
+        (``tube_arrange/GetPointCloud``), the ROS master being up. For every request the child
+        asks this process for ``snapshots()`` (take the cell lock inside it), answered by a
+        thread started here; the cloud stays in the child.
+
+        Raises:
+            StateError: already serving, or the child could not start its node.
+        """
+        with self._lock:
+            if self._answerer is not None:
+                raise StateError("the PhoXi render process already serves scans")
+            self._answerer = threading.Thread(target=self._answer, args=(snapshots,), name="phoxi-snapshots",
+                                              daemon=True)
+            self._answerer.start()
+            self._conn.send(("serve", node_name, service_name))
+            if not self._conn.poll(timeout_s):
+                raise StateError(f"the PhoXi render process did not start serving within {timeout_s} s")
+            kind, detail = self._conn.recv()
+            if kind != "serving":
+                raise StateError(f"the PhoXi render process could not serve {service_name}: {detail}")
+
+    def _answer(self, snapshots: SnapshotSource) -> None:
+        while True:
+            try:
+                req = self._ask.recv()
+            except (EOFError, OSError):
+                return  # the child ended
+            if req != "snapshot":
+                continue
+            try:
+                reply: tuple[str, Any] = ("snapshot", snapshots())
+            except Exception as exc:  # reported to the scan's caller by the child
+                reply = ("error", f"{type(exc).__name__}: {exc}")
+            try:
+                self._ask.send(reply)
+            except (OSError, ValueError):
+                return
+            self.snapshots_served += 1
+
     def close(self) -> None:
         try:
             self._conn.send(None)
@@ -150,3 +252,5 @@ class SensorProcess:
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join(2.0)
+        if self._answerer is not None:
+            self._answerer.join(2.0)
