@@ -42,17 +42,16 @@ GOAL_ROWS = ["11......22"] * 5
 def test_arrange_by_rosservice_matches_the_goal_by_ground_truth(cell):
     res = cell.rosservice("/tube_exec/arrange", f"{{goal_pattern: {GOAL}}}")
     assert res["success"], res["message"]
-    # No fault but one: since 2026-12-14 the clean-clone runs of `make test` (4 of 4) see the
-    # simulator's servo loop stall > 100 ms once around this first job's first move (two resyncs),
-    # an egm_timeout that the job recovers from; the cause is not found yet (README, "Not done yet").
-    assert res["n_moves"] >= 2 and set(res["faults"]) <= {"egm_timeout"}, res["faults"]
+    # No fault at all. (The first run after a fresh `make setup` used to see an egm_timeout here:
+    # the simulator's servo loop stalled > 100 ms while its process copied the first scans'
+    # clouds; the render process serves them itself since, see yumi_sim/sensor_process.py.)
+    assert res["n_moves"] >= 2 and res["faults"] == [], res["faults"]
     truth = cell.ground_truth()
     assert goal_met(truth, GOAL_ROWS), truth
     assert tubes_accounted(truth) == N_TUBES and not truth["loose_tubes"]
     log = [json.loads(line) for line in cell.tube_log.read_text().splitlines()]
     moves = [r for r in log if r["record"] == "move"]
-    assert len([m for m in moves if m["outcome"] == "placed"]) == res["n_moves"]
-    assert all(m["outcome"] == "placed" or m["fault"] == "egm_timeout" for m in moves), moves
+    assert len(moves) == res["n_moves"] and all(m["outcome"] == "placed" for m in moves), moves
     assert log[-1]["record"] == "job" and log[-1]["success"] is True
     # Bad operator input: a clear error naming the problem, and nothing moves.
     bad = cell.rosservice("/tube_exec/arrange", "{goal_pattern: '11..;..22'}")
