@@ -17,8 +17,10 @@ and the executive's EGM watchdog fired (``egm_timeout``) before the first move.
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing as mp
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -112,7 +114,7 @@ def _child(conn: Any, ask: Any, scene_path: str, scene_text: str | None, config_
             break
         try:
             if req[0] == "serve":
-                _serve_ros(req[1], req[2], ask, render)
+                _serve_ros(req[1], req[2], req[3], ask, render)
                 conn.send(("serving", None))
                 continue
             snap, seed = req
@@ -123,7 +125,8 @@ def _child(conn: Any, ask: Any, scene_path: str, scene_text: str | None, config_
     world.close()
 
 
-def _serve_ros(node_name: str, service_name: str, ask: Any, render: Callable[[WorldSnapshot, int], Any]) -> None:
+def _serve_ros(node_name: str, service_name: str, snapshot_timeout_s: float, ask: Any,
+               render: Callable[[WorldSnapshot, int], Any]) -> None:
     """In the child: become ROS node ``node_name`` and serve ``service_name``
     (``tube_arrange/GetPointCloud``), asking the parent for each scan's snapshot over ``ask``."""
     import rospy
@@ -132,16 +135,27 @@ def _serve_ros(node_name: str, service_name: str, ask: Any, render: Callable[[Wo
     from tube_vision.conversions import cloud_to_msg
 
     ask_lock = threading.Lock()
+    asked = itertools.count(1)
 
-    def on_scan(_req: Any) -> Any:
+    def snapshot(timeout_s: float = snapshot_timeout_s) -> tuple[WorldSnapshot, int, np.ndarray | None]:
+        """The parent's answer to this request; a late answer to an earlier one is dropped
+        (numbered), so that a scan never shows an old state of the world."""
         with ask_lock:
-            ask.send("snapshot")
-            if not ask.poll(10.0):
-                raise rospy.ServiceException("the simulator gave no snapshot within 10 s")
-            kind, payload = ask.recv()
+            n = next(asked)
+            ask.send(("snapshot", n))
+            end = time.monotonic() + timeout_s
+            while True:
+                if not ask.poll(max(end - time.monotonic(), 0.0)):
+                    raise rospy.ServiceException(f"the simulator gave no snapshot within {timeout_s:g} s")
+                kind, m, payload = ask.recv()
+                if m == n:
+                    break
         if kind != "snapshot":
             raise rospy.ServiceException(f"the simulator could not take a snapshot: {payload}")
-        snap, seed, extra_world = payload
+        return payload
+
+    def on_scan(_req: Any) -> Any:
+        snap, seed, extra_world = snapshot()
         scan = render(snap, seed)
         points = scan.points_sensor
         if extra_world is not None and len(extra_world):
@@ -203,11 +217,13 @@ class SensorProcess:
             self.scans += 1
             return payload
 
-    def serve_ros(self, node_name: str, service_name: str, snapshots: SnapshotSource, timeout_s: float = 30.0) -> None:
+    def serve_ros(self, node_name: str, service_name: str, snapshots: SnapshotSource, timeout_s: float = 30.0,
+                  *, snapshot_timeout_s: float = 10.0) -> None:
         """Let the child serve scans itself as ROS node ``node_name`` on ``service_name``
         (``tube_arrange/GetPointCloud``), the ROS master being up. For every request the child
         asks this process for ``snapshots()`` (take the cell lock inside it), answered by a
-        thread started here; the cloud stays in the child.
+        thread started here; the cloud stays in the child. A request whose snapshot takes longer
+        than ``snapshot_timeout_s`` fails with that reason (its late snapshot is never used).
 
         Raises:
             StateError: already serving, or the child could not start its node.
@@ -218,7 +234,7 @@ class SensorProcess:
             self._answerer = threading.Thread(target=self._answer, args=(snapshots,), name="phoxi-snapshots",
                                               daemon=True)
             self._answerer.start()
-            self._conn.send(("serve", node_name, service_name))
+            self._conn.send(("serve", node_name, service_name, float(snapshot_timeout_s)))
             if not self._conn.poll(timeout_s):
                 raise StateError(f"the PhoXi render process did not start serving within {timeout_s} s")
             kind, detail = self._conn.recv()
@@ -228,15 +244,15 @@ class SensorProcess:
     def _answer(self, snapshots: SnapshotSource) -> None:
         while True:
             try:
-                req = self._ask.recv()
+                kind, n = self._ask.recv()
             except (EOFError, OSError):
                 return  # the child ended
-            if req != "snapshot":
+            if kind != "snapshot":
                 continue
             try:
-                reply: tuple[str, Any] = ("snapshot", snapshots())
+                reply: tuple[str, int, Any] = ("snapshot", n, snapshots())
             except Exception as exc:  # reported to the scan's caller by the child
-                reply = ("error", f"{type(exc).__name__}: {exc}")
+                reply = ("error", n, f"{type(exc).__name__}: {exc}")
             try:
                 self._ask.send(reply)
             except (OSError, ValueError):

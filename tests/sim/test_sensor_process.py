@@ -63,3 +63,40 @@ def test_the_served_cloud_is_the_render_of_the_simulators_snapshot_with_the_phan
 
     with pytest.raises(StateError, match="already serves scans"):
         proc.serve_ros("test_phoxi", SERVICE, snapshots)
+
+
+def test_a_late_snapshot_fails_its_scan_and_is_never_used_for_the_next(rospy_node):
+    """The simulator answers the first request after the child gave up on it: that scan fails
+    with the reason, and the next scan renders the next snapshot, not the late one."""
+    import time
+
+    from tube_arrange.srv import GetPointCloud
+
+    from tube_vision.conversions import msg_to_cloud
+
+    path = config_dir() / "scenes" / "small.yaml"
+    world = SimWorld(load_scene(path))
+    proc = SensorProcess(str(path))
+    try:
+        seeds = iter([1, 2])
+
+        def snapshots():
+            seed = next(seeds)
+            if seed == 1:
+                time.sleep(1.0)
+            return take_snapshot(world), seed, None
+
+        service = "/test_phoxi_late/get_point_cloud"
+        proc.serve_ros("test_phoxi_late", service, snapshots, snapshot_timeout_s=0.3)
+        rospy_node.wait_for_service(service, 10.0)
+        scan = rospy_node.ServiceProxy(service, GetPointCloud)
+        with pytest.raises(rospy_node.ServiceException, match="gave no snapshot within 0.3 s"):
+            scan()
+        time.sleep(1.0)  # the late answer arrives in the meantime
+        second = msg_to_cloud(scan().cloud)
+        by_seed = {seed: proc.scan(take_snapshot(world), seed)[0] for seed in (1, 2)}
+        assert len(by_seed[1]) != len(by_seed[2]) or not np.allclose(by_seed[1], by_seed[2])
+        np.testing.assert_allclose(second, by_seed[2], atol=1e-6)
+    finally:
+        proc.close()
+        world.close()
