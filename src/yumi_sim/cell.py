@@ -24,7 +24,8 @@ import numpy as np
 
 from tube_common.errors import StateError, TubeError
 
-__all__ = ["Component", "SimCell", "JointSnapshot", "RealtimeStats", "RealtimeMonitor", "StallReport", "run_realtime"]
+__all__ = ["Component", "SimCell", "JointSnapshot", "RealtimeStats", "RealtimeMonitor", "StallReport", "StallLog",
+           "run_realtime"]
 
 
 class Component(Protocol):
@@ -260,6 +261,33 @@ class StallReport:
                 f"{self.previous_tick_s * 1e3:.1f} ms ({parts}); then {self.gap_s * 1e3:.1f} ms until this one "
                 f"with {self.gap_cpu_s * 1e3:.1f} ms of CPU, {self.gap_major_faults} major page faults, "
                 f"{self.gap_preemptions} preemptions, {self.gap_waits} waits")
+
+
+class StallLog:
+    """An ``on_stall`` for :func:`run_realtime` that writes at most one line per ``period_s``:
+    the first report of a burst, with the number held back since the line before (a scene whose
+    physics steps take about a whole tick resyncs every few seconds).
+
+    Args:
+        write: takes one line.
+        period_s: least time between two lines [s].
+        clock: monotonic clock [s].
+    """
+
+    def __init__(self, write: Callable[[str], None], period_s: float = 5.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self._write, self._period, self._clock = write, float(period_s), clock
+        self._last = -float("inf")
+        self.held = 0
+
+    def __call__(self, report: StallReport) -> None:
+        now = self._clock()
+        if now - self._last < self._period:
+            self.held += 1
+            return
+        more = f" ({self.held} more resyncs since the last line)" if self.held else ""
+        self._write(report.message() + more)
+        self._last, self.held = now, 0
 
 
 def _thread_usage() -> tuple[float, int, int, int]:

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from tube_common.errors import TubeError
-from yumi_sim.cell import RealtimeMonitor, SimCell, run_realtime
+from yumi_sim.cell import RealtimeMonitor, SimCell, StallLog, run_realtime
 from yumi_sim.components import ComponentSpec, build_components, load_component_specs
 from yumi_sim.robot_config import load_robot_config
 from yumi_sim.scene import Scene, default_scene_path, load_scene
@@ -245,7 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gc.collect()
         gc.freeze()
         stats = run_realtime(cell, 1.0 / cfg.time_step_s, stop, max_catch_up_s=cfg.max_catch_up_s, monitor=monitor,
-                             on_stall=lambda report: rospy.logwarn("yumi_sim: %s", report.message()))
+                             on_stall=StallLog(lambda line: rospy.logwarn("yumi_sim: %s", line)))
         rospy.loginfo("yumi_sim: stopping; real-time factor %.3f over %.1f s (%d late ticks, %d resyncs)",
                       stats.rtf, stats.wall_s, stats.late_ticks, stats.resyncs)
     except TubeError as exc:

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tube_common.errors import StateError, TubeError
-from yumi_sim.cell import RealtimeMonitor, SimCell, run_realtime
+from yumi_sim.cell import RealtimeMonitor, SimCell, StallLog, StallReport, run_realtime
 
 
 class FakeWorld:
@@ -231,3 +231,17 @@ def test_ticks_always_start_on_the_deadline_grid_once_caught_up(costs, stalls):
     assert stats.resyncs == 0 and stats.ticks == n
     if not stalls:
         assert starts == pytest.approx([t0 + k * 0.004 for k in range(n)], abs=1e-9)
+
+
+def test_the_stall_log_writes_one_line_per_period_and_counts_the_rest():
+    clock = FakeClock()
+    lines = []
+    log = StallLog(lines.append, period_s=5.0, clock=clock)
+    report = StallReport(tick=1, late_s=0.12, previous_tick_s=0.005, previous_profile=(("physics", 0.004),),
+                         gap_s=0.0, gap_cpu_s=0.0, gap_major_faults=0, gap_preemptions=0, gap_waits=0)
+    for dt in (0.0, 1.0, 1.0, 1.0, 3.0, 0.5):  # at 0, 1, 2, 3, 6, 6.5 s
+        clock.t += dt
+        log(report)
+    assert len(lines) == 2 and log.held == 1
+    assert lines[0] == report.message()
+    assert lines[1] == report.message() + " (3 more resyncs since the last line)"
