@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
-__all__ = ["BoxMarker", "CylinderMarker", "static_markers", "tube_markers", "rack_box_geometry"]
+__all__ = ["BoxMarker", "CylinderMarker", "MarkerPoses", "read_marker_poses", "static_markers", "tube_markers",
+           "rack_box_geometry"]
 
 
 @dataclass(frozen=True)
@@ -66,14 +67,33 @@ def rack_box_geometry(rack_type) -> list[tuple[tuple[float, float, float], tuple
     return boxes
 
 
-def static_markers(world) -> list[BoxMarker]:
-    """The table and the racks at their present poses (call again after a rack moved)."""
+@dataclass(frozen=True)
+class MarkerPoses:
+    """What the markers need from the physics: rack name -> (T_world_rack (4, 4), quaternion
+    xyzw), tube id -> (bottom centre (3,) [m], quaternion xyzw). Read it under the cell lock
+    (:func:`read_marker_poses`, one pybullet query per tube) and build the markers outside it."""
+
+    racks: dict[str, tuple[np.ndarray, tuple[float, ...]]]
+    tubes: dict[str, tuple[np.ndarray, np.ndarray]]
+
+
+def read_marker_poses(world) -> MarkerPoses:
+    """The present poses of every rack and tube (hold the cell lock)."""
+    racks = {rack.name: (world.T_world_rack(rack.name), tuple(pb.getQuaternionFromEuler(world.rack_pose_world(rack.name)[1])))
+             for rack in world.scene.racks}
+    tubes = {tube_id: world.tube_pose_world(tube_id) for tube_id in world.tubes}
+    return MarkerPoses(racks, tubes)
+
+
+def static_markers(world, poses: MarkerPoses | None = None) -> list[BoxMarker]:
+    """The table and the racks at their present poses (call again after a rack moved), from
+    ``poses`` (default: read now)."""
+    poses = poses if poses is not None else read_marker_poses(world)
     t = world.robot_config.table
     out = [BoxMarker("table", 0, (t.center_xy_world_m[0], t.center_xy_world_m[1], t.top_z_world_m - t.thickness_m / 2.0),
                      (0.0, 0.0, 0.0, 1.0), (t.size_xy_m[0], t.size_xy_m[1], t.thickness_m), t.color_rgba)]
     for rack in world.scene.racks:
-        T = world.T_world_rack(rack.name)
-        quat = tuple(pb.getQuaternionFromEuler(world.rack_pose_world(rack.name)[1]))
+        T, quat = poses.racks[rack.name]
         for i, (centre, size) in enumerate(rack_box_geometry(rack.rack_type)):
             c = T[:3, :3] @ np.asarray(centre) + T[:3, 3]
             out.append(BoxMarker(f"rack/{rack.name}", i, tuple(float(v) for v in c), quat, size,  # type: ignore[arg-type]
@@ -81,11 +101,13 @@ def static_markers(world) -> list[BoxMarker]:
     return out
 
 
-def tube_markers(world) -> list[CylinderMarker]:
-    """Every tube where the physics has it: body and cap (two markers per tube)."""
+def tube_markers(world, poses: MarkerPoses | None = None) -> list[CylinderMarker]:
+    """Every tube where the physics has it: body and cap (two markers per tube), from ``poses``
+    (default: read now)."""
+    poses = poses if poses is not None else read_marker_poses(world)
     out = []
     for i, (tube_id, tube) in enumerate(sorted(world.tubes.items())):
-        bottom, quat = world.tube_pose_world(tube_id)
+        bottom, quat = poses.tubes[tube_id]
         axis = np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3)[:, 2]
         tt = tube.tube_type
         body_h = tt.height_m - tt.cap_height_m

@@ -130,14 +130,15 @@ class _MarkerPublisher(threading.Thread):
         from std_msgs.msg import ColorRGBA
         from visualization_msgs.msg import Marker, MarkerArray
 
-        from yumi_sim.markers import BoxMarker, static_markers, tube_markers
+        from yumi_sim.markers import BoxMarker, read_marker_poses, static_markers, tube_markers
 
         pub = rospy.Publisher(MARKER_TOPIC, MarkerArray, queue_size=2, latch=True)
         while not self._stop_event.wait(self._period):
-            with self._cell.lock:
+            with self._cell.lock:  # the physics thread waits for this: read the poses only
                 if self._cell.closed:
                     break
-                values = static_markers(self._world) + tube_markers(self._world)
+                poses = read_marker_poses(self._world)
+            values = static_markers(self._world, poses) + tube_markers(self._world, poses)
             array = MarkerArray()
             stamp = rospy.Time.now()
             for v in values:
