@@ -99,15 +99,6 @@ class SimCell:
         """The components, in tick order."""
         return tuple(self._components)
 
-    def add(self, component: Component, name: str | None = None) -> None:
-        """Append a component (runs after the existing ones)."""
-        with self.lock:
-            if self._closed:
-                raise StateError("the cell is closed")
-            self._components.append(component)
-            self._names.append(name or type(component).__name__)
-            self._profile = [0.0] * (len(self._components) + 2)
-
     def tick(self) -> None:
         """One control period: every component acts, then the physics advances one time step."""
         clock = self._clock
