@@ -21,6 +21,7 @@ class SimConfig:
     substeps: int
     gravity_m_s2: float
     solver_iterations: int
+    contact_breaking_threshold_m: float
     arm_position_gain: float
     arm_velocity_gain: float
     finger_max_speed_m_s: float
@@ -61,6 +62,7 @@ def parse_sim_config(raw: Any) -> SimConfig:
         substeps=int(n(ph, "substeps", "sim.physics", minimum=1, maximum=50, integer=True)),
         gravity_m_s2=n(ph, "gravity_m_s2", "sim.physics", minimum=0.0, maximum=20.0),
         solver_iterations=int(n(ph, "solver_iterations", "sim.physics", minimum=1, maximum=1000, integer=True)),
+        contact_breaking_threshold_m=n(ph, "contact_breaking_threshold_m", "sim.physics", minimum=1e-4, maximum=0.05),
         arm_position_gain=n(arm, "position_gain", "sim.arm", minimum=0.0, maximum=10.0),
         arm_velocity_gain=n(arm, "velocity_gain", "sim.arm", minimum=0.0, maximum=10.0),
         finger_max_speed_m_s=n(fi, "max_speed_m_s", "sim.fingers", minimum=1e-4, maximum=2.0),

@@ -207,7 +207,8 @@ class SimWorld:
             pb.resetDebugVisualizerCamera(1.3, 90.0, -35.0, [0.3, 0.0, 0.1], physicsClientId=cid)
         pb.setGravity(0.0, 0.0, -cfg.gravity_m_s2, physicsClientId=cid)
         pb.setPhysicsEngineParameter(fixedTimeStep=self.time_step_s, numSubSteps=cfg.substeps,
-                                     numSolverIterations=cfg.solver_iterations, physicsClientId=cid)
+                                     numSolverIterations=cfg.solver_iterations,
+                                     contactBreakingThreshold=cfg.contact_breaking_threshold_m, physicsClientId=cid)
         self._grasp = {arm: _Grasp() for arm in Arm}
         self._build_table()
         self._build_robot()

@@ -68,6 +68,8 @@ def test_bad_robot_values_name_their_key(path, value, key):
 SIM_BAD = [
     (("physics", "time_step_s"), 0.5, "sim.physics.time_step_s"),
     (("physics", "substeps"), 2.5, "sim.physics.substeps"),
+    (("physics", "contact_breaking_threshold_m"), 0.0, "sim.physics.contact_breaking_threshold_m"),
+    (("physics", "contact_breaking_threshold_m"), KeyError, "sim.physics.contact_breaking_threshold_m"),
     (("node", "joint_states_rate_hz"), 100.0, "sim.node.joint_states_rate_hz"),
     (("grasp",), KeyError, "sim.grasp"),
 ]

@@ -333,3 +333,48 @@ def test_the_tube_watch_reports_a_tube_leaning_in_its_hole_once(world):
     assert (event.kind, event.tube_id, event.came_from) == ("lean", tid, "main[2,6]")
     assert event.tilt_deg == pytest.approx(6.9, abs=0.2) and "leans 7 deg in main[2,6]" in event.message()
     assert world.watch_tubes() == ()  # still leaning: reported once
+
+
+def _awake_tubes(world):
+    """Tubes bullet simulates: a sleeping body's velocity is exactly zero."""
+    return sorted(tid for tid, t in world.tubes.items()
+                  if any(v != 0.0 for v in sum(pb.getBaseVelocity(t.body_id, physicsClientId=world.client), ())))
+
+
+@pytest.mark.parametrize("threshold_m,wakes", [(None, False), (0.02, True)], ids=["configured", "bullet-default"])
+def test_an_arm_low_beside_a_full_rack_leaves_its_tubes_asleep(threshold_m, wakes):
+    """The right TCP 13 cm above the rack's floor, 12 cm beside it, touching nothing.
+
+    With bullet's default contact breaking threshold (2 cm) every broadphase box is widened by
+    it: the tubes' boxes overlap across the rack walls, the rack's tubes form one island, and the
+    arm's boxes near it join that island and keep every tube awake (4-5x the cost of a tick,
+    bench/physics_step.py). The configured threshold keeps them apart.
+    """
+    import dataclasses
+
+    from yumi_sim.sim_config import load_sim_config
+
+    cfg = load_sim_config()
+    if threshold_m is not None:
+        cfg = dataclasses.replace(cfg, contact_breaking_threshold_m=threshold_m)
+    scene = load_scene(config_dir() / "scenes" / "buffer.yaml")
+    world = SimWorld(scene, config=cfg)
+    try:
+        world.step(250)
+        assert len(world.tubes) == 24 and _awake_tubes(world) == []
+        before = _states(world)
+        rack = world.T_world_rack(scene.racks[0].name)
+        target = rack[:3, 3] + [0.0, 0.12, 0.13]
+        q_low = solve_tcp_down(world, Arm.RIGHT, target)
+        q_high = solve_tcp_down(world, Arm.RIGHT, target + [0.0, 0.0, 0.15], seed_rad=q_low)
+        assert q_low is not None and q_high is not None
+        _move(world, Arm.RIGHT, q_high, 2.0, settle=100)  # over the rack's side, then straight down
+        _move(world, Arm.RIGHT, q_low, 1.0)
+        world.step(1000)
+        assert np.linalg.norm(world.tcp_pose_world(Arm.RIGHT)[0] - target) < 2e-3
+        assert pb.getContactPoints(bodyA=world.robot_id, physicsClientId=world.client) == ()
+        awake = _awake_tubes(world)
+        assert (len(awake) == 24) if wakes else (awake == []), awake
+        assert _states(world) == before
+    finally:
+        world.close()
