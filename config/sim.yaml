@@ -5,10 +5,12 @@ physics:
   gravity_m_s2: 9.81          # [m/s^2]
   solver_iterations: 20       # constraint solver iterations per sub-step
   # [m] bullet keeps contacts up to this far apart and widens every body's broadphase box by it.
-  # Bullet's default (0.02) lets the boxes of tubes in neighbouring holes overlap, so the rack's
-  # tubes form one simulation island, and a gripper within 2 cm of any of them keeps them all
-  # awake: 1.2-1.8 ms per tick with 24 tubes instead of 0.3 ms (bench/physics_step.py).
-  contact_breaking_threshold_m: 0.005
+  # At bullet's default (0.02) the boxes of tubes in neighbouring holes overlap, so a rack's tubes
+  # form one simulation island, and an arm whose boxes touch any of them keeps them all awake:
+  # 1.2-1.5 ms per tick with 24 tubes instead of 0.3 ms (bench/physics_step.py). 0.005 avoids
+  # that, but then the fingers tilt a neighbouring tube by 1-4 deg where 0.02 leaves it under 1 deg
+  # (the same 23-tube scene, 4 runs each; vision then cannot see past it): kept at 0.02.
+  contact_breaking_threshold_m: 0.02
 
 arm:
   position_gain: 0.3          # pybullet POSITION_CONTROL gains (dimensionless, per sub-step)

@@ -341,22 +341,21 @@ def _awake_tubes(world):
                   if any(v != 0.0 for v in sum(pb.getBaseVelocity(t.body_id, physicsClientId=world.client), ())))
 
 
-@pytest.mark.parametrize("threshold_m,wakes", [(None, False), (0.02, True)], ids=["configured", "bullet-default"])
-def test_an_arm_low_beside_a_full_rack_leaves_its_tubes_asleep(threshold_m, wakes):
+@pytest.mark.parametrize("threshold_m,wakes", [(0.02, True), (0.005, False)], ids=["0.02-as-configured", "0.005"])
+def test_the_contact_threshold_decides_whether_an_arm_beside_a_full_rack_wakes_its_tubes(threshold_m, wakes):
     """The right TCP 13 cm above the rack's floor, 12 cm beside it, touching nothing.
 
-    With bullet's default contact breaking threshold (2 cm) every broadphase box is widened by
-    it: the tubes' boxes overlap across the rack walls, the rack's tubes form one island, and the
-    arm's boxes near it join that island and keep every tube awake (4-5x the cost of a tick,
-    bench/physics_step.py). The configured threshold keeps them apart.
+    Bullet widens every broadphase box by the contact breaking threshold. At the configured 2 cm
+    (bullet's default) the tubes' boxes overlap across the rack walls, the rack's tubes form one
+    island, and the arm's boxes near it join that island and keep every tube awake (4-5x the cost
+    of a tick, bench/physics_step.py). At 5 mm they stay asleep; config/sim.yaml says why 2 cm is
+    kept all the same.
     """
     import dataclasses
 
     from yumi_sim.sim_config import load_sim_config
 
-    cfg = load_sim_config()
-    if threshold_m is not None:
-        cfg = dataclasses.replace(cfg, contact_breaking_threshold_m=threshold_m)
+    cfg = dataclasses.replace(load_sim_config(), contact_breaking_threshold_m=threshold_m)
     scene = load_scene(config_dir() / "scenes" / "buffer.yaml")
     world = SimWorld(scene, config=cfg)
     try:
