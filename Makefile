@@ -11,7 +11,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 .PHONY: setup demo test bench clean system
 .DEFAULT_GOAL := setup
 
-setup: system $(VENV)/.pip-stamp $(VENV)/.install-stamp build/gen/.stamp
+setup: system $(VENV)/.pip-stamp $(VENV)/.install-stamp build/gen/.stamp build/.numba-stamp
 
 system:
 	@bash tools/setup_system.sh
@@ -34,6 +34,11 @@ build/gen/.stamp: $(MSG_SRC) $(wildcard src/*/*.proto src/*/*/*.proto tools/gen_
 	@bash tools/gen_msgs.sh
 	@[ ! -f tools/gen_proto.sh ] || bash tools/gen_proto.sh
 	@echo "$(CURDIR)/build/gen" > $(SITE)/tube_arrange_msgs.pth
+	@touch $@
+
+# numba compiles the task planner's beam search (task/beam.py) once into its cache (5 s), not in a plan's budget
+build/.numba-stamp: src/tube_planner_daemon/task/beam.py | $(VENV)/.install-stamp
+	@mkdir -p build && $(PY) -c "from tube_planner_daemon.task.beam import warm_up; warm_up()"
 	@touch $@
 
 demo: setup

@@ -774,6 +774,13 @@ def _search_fast(
     counts["expanded"] += n
     if buffered is not None and (have is None or len(buffered) < len(have)):
         have = buffered  # the plan through the buffer rack (buffer.py, above), for the stages below to beat
+    beam = not exp.use_wm and budget < 0 and _beam_wanted(start)
+    if beam and (have is None or len(have) > bound):
+        # a crowded single rack (beam.py): the compiled beam's plan, for the stages below to beat
+        runs = _BEAM_RUNS_CROWDED if _crowded(start) else _BEAM_RUNS
+        beamed = _beam_first(start, exp, bound, runs, deadline=t0 + _BEAM_SHARE * timeout_s, timeout_s=timeout_s)
+        if beamed is not None and (have is None or len(beamed) < len(have)):
+            have = beamed
     if have is not None and len(have) <= bound:
         return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, have), len(have), lb, True,
                               counts["expanded"], time.monotonic() - t0)
@@ -826,6 +833,9 @@ def _search_fast(
     if best is None and stuck and budget < 0 and not exp.use_wm and _crowded(start):
         # a crowded rack (build.py): fill a chosen final state hole by hole, within a share of the time
         best = _built_plan(start, exp, deadline=t1 + _BUILD_SHARE * left_s)
+        if best is None and beam:
+            best = _beam_first(start, exp, bound, _BEAM_RUNS_LATE, deadline=t1 + _BEAM_LATE_SHARE * left_s,
+                               timeout_s=timeout_s)
     if best is None and stuck:
         # still stuck: from the stuck state nearest to the goal, escape
         # with bounded searches and climb on, within a share of the time budget
@@ -972,6 +982,43 @@ def _buffer_hint(start: TaskState, may: bool = False) -> str:
                 f"hole) a plan may exist")
     return (f"; {full} of {holes} holes are full: an empty buffer rack beside it (goal '.' in every hole) "
             f"gives room for temporary placements")
+
+
+_BEAM_DENSITY = (0.7, 0.9)  #: beam.py runs on single racks with at least / less than these shares of their holes full ...
+_BEAM_RUNS = ((500, 0.2), (2000, 0.25))  #: ... with these widths in turn, each for at most this share of the time budget ...
+_BEAM_RUNS_CROWDED = ((1000, 0.12),)  #: ... from _BUILD_DENSITY full on, this first (the build stage needs the time) ...
+_BEAM_RUNS_LATE = ((2000, 0.25),)  #: ... and this after the build stage, until _BEAM_LATE_SHARE of the time left after stage 0 ...
+_BEAM_LATE_SHARE = 0.95
+_BEAM_AGAIN = 1.2  #: ... the next only while the best plan is above this many times the admissible bound ...
+_BEAM_SHARE = 0.5  #: ... and all until this share of the time budget
+
+
+def _beam_wanted(start: TaskState) -> bool:
+    """One rack of at most 64 holes (``beam.beam_supported``, not imported here: numba loads in
+    0.3 s), :data:`_BEAM_DENSITY` full."""
+    holes = start.layout.real_mask.bit_count()
+    full = start.occupancy.bit_count()
+    return len(start.layout.names) == 1 and holes <= 64 and _BEAM_DENSITY[0] * holes <= full < _BEAM_DENSITY[1] * holes
+
+
+def _beam_first(start: TaskState, exp: _Expander, bound: int, runs: tuple[tuple[int, float], ...], *,
+                deadline: float, timeout_s: float) -> list[tuple[int, int]] | None:
+    """The shortest plan of the compiled beam searches (beam.py), ``runs`` of (width, share of
+    ``timeout_s``) in turn until ``deadline``; each plan replayed, its detours removed."""
+    from tube_planner_daemon.task.beam import beam_plan
+
+    best: list[tuple[int, int]] | None = None
+    for width, share in runs:
+        left = min(deadline - time.monotonic(), share * timeout_s)
+        if left <= 0 or (best is not None and len(best) <= _BEAM_AGAIN * bound):
+            break
+        pairs = beam_plan(start, width=width, timeout_s=left)
+        if pairs is None or not _valid_plan(start, exp, pairs):
+            continue
+        pairs = _shorten(start, exp, pairs)
+        if best is None or len(pairs) < len(best):
+            best = pairs
+    return best
 
 
 def _crowded(start: TaskState) -> bool:

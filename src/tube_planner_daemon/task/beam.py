@@ -1,0 +1,315 @@
+"""A compiled beam search over the states of one rack: a first plan for crowded racks.
+
+Round 12 (``docs/task_planner.md``). One rack of at most 64 holes as one 64-bit board per tube
+type (numba, no padding): the six filter patterns of all holes at once are eight shifted copies
+of the empty holes (holes off the rack count as empty) and a dozen ANDs, as
+:func:`.state.accessible_mask` does on the padded grid. One layer per move: every child of every
+state kept (the filters of the spec; the weight map is not known here, so the caller does not
+use this with records), children already seen in an earlier layer or in this one dropped by a
+64-bit fingerprint, and the ``width`` best kept by the fast mode's level guide (misplaced tubes,
+plus per misplaced tube 0 / 1 / 2 as it can be picked now / once the pickable tubes are gone /
+neither, plus the same level of each type's best empty goal hole), ties at random (seeded). The
+first child with every tube admitted ends the search, so the plan has as many moves as layers.
+
+It is incomplete (a spent budget or an empty layer proves nothing) and gives no optimality; the
+fast mode uses its plan as the one the other stages must beat. About 0.5 µs per child; the
+first call in a process loads the compiled code from numba's cache (or compiles it, 5 s).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numba import int64, njit, uint64
+
+from tube_common.errors import StateError
+from tube_planner_daemon.task.state import TaskState
+
+__all__ = ["beam_supported", "beam_plan", "warm_up"]
+
+DIRS = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]  # U D L R UL UR DL DR
+
+
+def masks(R, C):
+    N = R * C
+    ALL = (1 << N) - 1
+    valid = np.zeros(8, np.uint64)
+    out = np.zeros(8, np.uint64)
+    ks = np.zeros(8, np.int64)
+    for j, (dr, dc) in enumerate(DIRS):
+        v = 0
+        for r in range(R):
+            for c in range(C):
+                if 0 <= r + dr < R and 0 <= c + dc < C:
+                    v |= 1 << (r * C + c)
+        valid[j] = v
+        out[j] = ALL & ~v
+        ks[j] = dr * C + dc
+    return np.uint64(ALL), valid, out, ks
+
+
+@njit(cache=True, inline="always")
+def nbr(E, j, ALL, valid, out, ks):
+    k = ks[j]
+    if k > 0:
+        return ((E >> uint64(k)) & valid[j]) | out[j]
+    return (((E << uint64(-k)) & ALL) & valid[j]) | out[j]
+
+
+@njit(cache=True)
+def acc(occ, ALL, valid, out, ks):
+    E = ~occ & ALL
+    nU = nbr(E, 0, ALL, valid, out, ks); nD = nbr(E, 1, ALL, valid, out, ks)
+    nL = nbr(E, 2, ALL, valid, out, ks); nR = nbr(E, 3, ALL, valid, out, ks)
+    nUL = nbr(E, 4, ALL, valid, out, ks); nUR = nbr(E, 5, ALL, valid, out, ks)
+    nDL = nbr(E, 6, ALL, valid, out, ks); nDR = nbr(E, 7, ALL, valid, out, ks)
+    up = nUL & nU & nUR
+    lo = nDL & nD & nDR
+    return ((nU & nD) | (nL & nR) | (up & nL & nDL) | (up & nR & nDR)
+            | (nUL & nL & lo) | (nUR & nR & lo)) & ALL
+
+
+@njit(cache=True, inline="always")
+def popcount(x):
+    x = x - ((x >> uint64(1)) & uint64(0x5555555555555555))
+    x = (x & uint64(0x3333333333333333)) + ((x >> uint64(2)) & uint64(0x3333333333333333))
+    x = (x + (x >> uint64(4))) & uint64(0x0F0F0F0F0F0F0F0F)
+    return int64((x * uint64(0x0101010101010101)) >> uint64(56))
+
+
+@njit(cache=True, inline="always")
+def lowbit_index(x):
+    return popcount((x & (~x + uint64(1))) - uint64(1))
+
+
+@njit(cache=True)
+def fingerprint(T):
+    h = uint64(1469598103934665603)
+    for k in range(T.shape[0]):
+        h ^= T[k]
+        h *= uint64(1099511628211)
+        h ^= h >> uint64(29)
+    return h | uint64(1)
+
+
+@njit(cache=True)
+def visit(table, h):
+    """Insert h; True if it was new."""
+    m = uint64(table.shape[0] - 1)
+    i = h & m
+    while True:
+        v = table[i]
+        if v == 0:
+            table[i] = h
+            return True
+        if v == h:
+            return False
+        i = (i + uint64(1)) & m
+
+
+@njit(cache=True)
+def seen(table, h):
+    m = uint64(table.shape[0] - 1)
+    i = h & m
+    while True:
+        v = table[i]
+        if v == 0:
+            return False
+        if v == h:
+            return True
+        i = (i + uint64(1)) & m
+
+
+@njit(cache=True)
+def insert_all(table, states):
+    for i in range(states.shape[0]):
+        visit(table, fingerprint(states[i]))
+
+
+@njit(cache=True)
+def guide(T, A, occ, ALL, valid, out, ks):
+    K = T.shape[0]
+    a0 = acc(occ, ALL, valid, out, ks)
+    pick0 = occ & a0
+    a1 = acc(occ & ~pick0, ALL, valid, out, ks)
+    M = uint64(0)
+    g = 0
+    for k in range(K):
+        mk = T[k] & ~A[k]
+        if mk:
+            M |= mk
+            EA = A[k] & ~occ
+            if EA & a0:
+                g += 0
+            elif EA & a1:
+                g += 1
+            else:
+                g += 2
+    mis = popcount(M)
+    g += mis + popcount(M & ~a0) + popcount(M & ~a1)
+    return mis, g
+
+
+@njit(cache=True)
+def expand(beam, nbeam, A, ALL, valid, out, ks, table, layer_table, cap):
+    K = beam.shape[1]
+    ch = np.empty((cap, K), np.uint64)
+    par = np.empty(cap, np.int32)
+    mv = np.empty((cap, 2), np.int16)
+    score = np.empty(cap, np.int32)
+    mis_out = np.empty(cap, np.int32)
+    n = 0
+    layer_table[:] = 0
+    for i in range(nbeam):
+        T = beam[i]
+        occ = uint64(0)
+        for k in range(K):
+            occ |= T[k]
+        picks = occ & acc(occ, ALL, valid, out, ks)
+        while picks:
+            s = lowbit_index(picks)
+            sb = uint64(1) << uint64(s)
+            picks &= ~sb
+            occ_s = occ & ~sb
+            dsts = acc(occ_s, ALL, valid, out, ks) & ~occ_s & ~sb & ALL
+            ks_t = 0
+            for k in range(K):
+                if T[k] & sb:
+                    ks_t = k
+            while dsts:
+                d = lowbit_index(dsts)
+                db = uint64(1) << uint64(d)
+                dsts &= ~db
+                if n >= cap:
+                    continue
+                C2 = ch[n]
+                for k in range(K):
+                    C2[k] = T[k]
+                C2[ks_t] = (C2[ks_t] & ~sb) | db
+                h = fingerprint(C2)
+                if seen(table, h) or not visit(layer_table, h):
+                    continue
+                mis, g = guide(C2, A, occ_s | db, ALL, valid, out, ks)
+                par[n] = i
+                mv[n, 0] = s
+                mv[n, 1] = d
+                score[n] = g
+                mis_out[n] = mis
+                n += 1
+    return ch[:n], par[:n], mv[:n], score[:n], mis_out[:n]
+
+
+@njit(cache=True)
+def select(score, W, seed):
+    """Indices of the W best scores; ties broken at random."""
+    n = score.shape[0]
+    if n <= W:
+        return np.arange(n)
+    mx = score.max() + 1
+    cnt = np.zeros(mx + 1, np.int64)
+    for i in range(n):
+        cnt[score[i]] += 1
+    acc_ = 0
+    thr = 0
+    for v in range(mx + 1):
+        if acc_ + cnt[v] >= W:
+            thr = v
+            break
+        acc_ += cnt[v]
+    need = W - acc_
+    np.random.seed(seed)
+    ties = np.empty(cnt[thr], np.int64)
+    t = 0
+    res = np.empty(W, np.int64)
+    r = 0
+    for i in range(n):
+        if score[i] < thr:
+            res[r] = i
+            r += 1
+        elif score[i] == thr:
+            ties[t] = i
+            t += 1
+    np.random.shuffle(ties)
+    for j in range(need):
+        res[r] = ties[j]
+        r += 1
+    return res
+
+
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel: ``make setup`` calls it once."""
+    _search(("12.", "21.", "..."), ("21.", "12.", "..."), 50, 10, 0, 5.0)
+
+
+def beam_supported(start: TaskState) -> bool:
+    """One rack of at most 64 holes."""
+    return len(start.layout.names) == 1 and start.layout.shapes[0][0] * start.layout.shapes[0][1] <= 64
+
+
+def beam_plan(start: TaskState, *, width: int, timeout_s: float, seed: int = 0,
+              max_depth: int = 400) -> list[tuple[int, int]] | None:
+    """A plan from ``start`` as padded ``(source, destination)`` pairs, or None (budget spent,
+    ``max_depth`` layers, or no child left). ``start`` must pass :func:`beam_supported`."""
+    lay = start.layout
+    if not beam_supported(start):
+        raise StateError("beam_plan: one rack of at most 64 holes only")
+    if start.is_solved():
+        return []
+    R, C = lay.shapes[0]
+    rows = start.to_rows()[lay.names[0]]
+    plan = _search(rows, lay.goals[0], width, max_depth, seed, timeout_s)
+    if plan is None:
+        return None
+    base, stride = lay.bases[0], lay.stride
+    pad = lambda rc: base + (rc[0] + 1) * stride + rc[1] + 1  # noqa: E731
+    return [(pad(s), pad(d)) for s, d in plan]
+
+
+def _search(rows, goal, W, max_depth, seed, timeout_s):
+    R, C = len(rows), len(rows[0])
+    ALL, valid, out, ks = masks(R, C)
+    types = sorted({ch for row in rows for ch in row if ch != "."})
+    K = len(types)
+    T0 = np.zeros(K, np.uint64)
+    A = np.zeros(K, np.uint64)
+    for r in range(R):
+        for c in range(C):
+            b = np.uint64(1 << (r * C + c))
+            ch = rows[r][c]
+            if ch != ".":
+                T0[types.index(ch)] |= b
+            g = goal[r][c]
+            for k, t in enumerate(types):
+                if g == "*" or g == t:
+                    A[k] |= b
+    deadline = time.monotonic() + timeout_s
+    cap = W * 256
+    table = np.zeros(1 << max(16, int(np.ceil(np.log2(W * max_depth + 1))) + 1), np.uint64)
+    layer_table = np.zeros(1 << (int(np.ceil(np.log2(cap))) + 1), np.uint64)
+    insert_all(table, T0[None, :].copy())
+    beam = T0[None, :].copy()
+    layers = []
+    for depth in range(max_depth):
+        ch, par, mv, score, mis = expand(beam, beam.shape[0], A, ALL, valid, out, ks, table, layer_table, cap)
+        if ch.shape[0] == 0:
+            return None
+        done = np.nonzero(mis == 0)[0]
+        if done.size:
+            j = int(done[0])
+            moves = [(int(mv[j, 0]), int(mv[j, 1]))]
+            p = int(par[j])
+            for lpar, lmv in reversed(layers):
+                moves.append((int(lmv[p, 0]), int(lmv[p, 1])))
+                p = int(lpar[p])
+            moves.reverse()
+            return [((s // C, s % C), (d // C, d % C)) for s, d in moves]
+        sel = select(score, W, seed * 1000003 + depth)
+        beam = ch[sel]
+        insert_all(table, beam)
+        layers.append((par[sel], mv[sel]))
+        if time.monotonic() > deadline:
+            return None
+    return None

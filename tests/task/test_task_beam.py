@@ -1,0 +1,83 @@
+"""The compiled beam search (beam.py): its filters equal the package's, its plans are legal and
+reach the goal, it finds none where none exists, and what the fast mode makes of it."""
+
+from __future__ import annotations
+
+import random
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tests.task.test_task_sat import moves_of
+from tests.task.test_task_search import bfs_optimum, problem, replay, small_problems
+from tube_common.errors import StateError
+from tube_planner_daemon.task import TaskState, plan_task
+from tube_planner_daemon.task.beam import acc, beam_plan, beam_supported, masks
+from tube_planner_daemon.task.search import _beam_wanted
+from tube_planner_daemon.task.state import accessible_mask
+
+
+@settings(max_examples=200, deadline=None)
+@given(rows=st.integers(1, 8), cols=st.integers(2, 8), data=st.data())
+def test_the_compiled_filter_equals_the_packages_on_every_hole(rows, cols, data):
+    full = data.draw(st.lists(st.booleans(), min_size=rows * cols, max_size=rows * cols))
+    s = "/".join("".join("1" if full[r * cols + c] else "." for c in range(cols)) for r in range(rows))
+    state = TaskState.from_problem(problem(("main", s, s.replace("1", "*"))))
+    lay = state.layout
+    occ = sum(1 << (r * cols + c) for r in range(rows) for c in range(cols) if full[r * cols + c])
+    got = int(acc(np.uint64(occ), *masks(rows, cols)))
+    want = accessible_mask(lay, state.occupancy)
+    for r in range(rows):
+        for c in range(cols):
+            padded = lay.bases[0] + (r + 1) * lay.stride + c + 1
+            assert (got >> (r * cols + c) & 1) == (want >> padded & 1), (r, c, s)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(p=small_problems(max_rows=3, max_cols=4), width=st.sampled_from([1, 4, 50]))
+def test_beam_plans_are_legal_reach_the_goal_and_exist_only_where_bfs_finds_one(p, width):
+    start = TaskState.from_problem(p)
+    pairs = beam_plan(start, width=width, timeout_s=5.0)
+    optimum = bfs_optimum(start)
+    if start.is_solved():
+        assert pairs is None or pairs == []
+        return
+    if pairs is None:
+        return  # incomplete: proves nothing
+    assert optimum is not None, "a plan for an unreachable goal"
+    assert replay(start, moves_of(start, pairs)).is_solved()
+    assert len(pairs) >= optimum
+
+
+def test_a_wide_beam_finds_the_shortest_plan_of_a_small_rack():
+    p = problem(("main", "12./21./...", "21./12./..."))
+    start = TaskState.from_problem(p)
+    pairs = beam_plan(start, width=1000, timeout_s=5.0)
+    assert pairs is not None and len(pairs) == bfs_optimum(start)
+
+
+def test_beam_only_for_one_rack_of_at_most_64_holes():
+    two = TaskState.from_problem(problem(("a", "1.", "*."), ("b", "..", "..")))
+    big = TaskState.from_problem(problem(("main", "/".join(["1" + "." * 8] * 8), "/".join(["*" * 9] * 8))))
+    assert not beam_supported(two) and not beam_supported(big)
+    assert not _beam_wanted(two) and not _beam_wanted(big)  # the fast mode's gate agrees
+    with pytest.raises(StateError, match="one rack of at most 64 holes"):
+        beam_plan(big, width=10, timeout_s=1.0)
+
+
+def test_the_fast_mode_takes_the_beams_plan_on_a_35_tube_rack():
+    """Instance 4 of the benchmark's 35-tube racks: the fast mode alone made 45 moves (round 11);
+    with the beam's plan to beat, at most 36 (beam.py alone: 30-32, `bench/probe_beam.py`)."""
+    sys.path.insert(0, "bench")
+    from task_planner import SHAPES, single_rack
+
+    rng0 = random.Random("3-single-35")
+    problems = [single_rack(35, SHAPES[i % 4], 2 + i % 3, rng0) for i in range(12)]
+    p = problems[4]
+    res = plan_task(p, timeout_s=10.0)
+    assert res.status.value == "solved"
+    assert replay(TaskState.from_problem(p), res.moves).is_solved()
+    assert res.n_moves <= 36, res.n_moves
