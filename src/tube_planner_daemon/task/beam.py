@@ -94,31 +94,30 @@ def fingerprint(T):
 
 
 @njit(cache=True)
-def visit(table, h):
-    """Insert h; True if it was new."""
+def probe(table, h, insert):
+    """Whether fingerprint ``h`` is in the open-addressing ``table``; if not and ``insert``, add it."""
     m = uint64(table.shape[0] - 1)
     i = h & m
     while True:
         v = table[i]
-        if v == 0:
-            table[i] = h
-            return True
         if v == h:
+            return True
+        if v == 0:
+            if insert:
+                table[i] = h
             return False
         i = (i + uint64(1)) & m
 
 
 @njit(cache=True)
+def visit(table, h):
+    """Insert ``h``; True if it was new."""
+    return not probe(table, h, True)
+
+
+@njit(cache=True)
 def seen(table, h):
-    m = uint64(table.shape[0] - 1)
-    i = h & m
-    while True:
-        v = table[i]
-        if v == 0:
-            return False
-        if v == h:
-            return True
-        i = (i + uint64(1)) & m
+    return probe(table, h, False)
 
 
 @njit(cache=True)
