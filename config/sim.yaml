@@ -7,9 +7,10 @@ physics:
   # [m] bullet keeps contacts up to this far apart and widens every body's broadphase box by it.
   # At bullet's default (0.02) the boxes of tubes in neighbouring holes overlap, so a rack's tubes
   # form one simulation island, and an arm whose boxes touch any of them keeps them all awake:
-  # 1.2-1.5 ms per tick with 24 tubes instead of 0.3 ms (bench/physics_step.py). 0.005 avoids
-  # that, but then the fingers tilt a neighbouring tube by 1-4 deg where 0.02 leaves it under 1 deg
-  # (the same 23-tube scene, 4 runs each; vision then cannot see past it): kept at 0.02.
+  # 1.1-1.7 ms per tick with 24 tubes instead of 0.3 ms (bench/physics_step.py). 0.005 avoids
+  # that, but then the fingers tilt a neighbouring tube more: in one 23-tube scene 1.2-3.5 deg in
+  # 4 of 4 runs (none above 1 deg in 4 runs at 0.02), and its last look failed in 3 of 7 runs
+  # (0 of 6 at 0.02: vision cannot see past the tilted tube). So 0.02 is kept (README, "Physics tick").
   contact_breaking_threshold_m: 0.02
 
 arm:
