@@ -43,7 +43,7 @@ def test_beam_plans_are_legal_reach_the_goal_and_exist_only_where_bfs_finds_one(
     pairs = beam_plan(start, width=width, timeout_s=5.0)
     optimum = bfs_optimum(start)
     if start.is_solved():
-        assert pairs is None or pairs == []
+        assert pairs == []
         return
     if pairs is None:
         return  # incomplete: proves nothing

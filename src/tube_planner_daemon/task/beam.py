@@ -138,13 +138,9 @@ def guide(T, A, occ, ALL, valid, out, ks):
         mk = T[k] & ~A[k]
         if mk:
             M |= mk
-            EA = A[k] & ~occ
-            if EA & a0:
-                g += 0
-            elif EA & a1:
-                g += 1
-            else:
-                g += 2
+            EA = A[k] & ~occ  # this type's empty goal holes: 0 / 1 / 2 as the best is open now / later / neither
+            if not EA & a0:
+                g += 1 if EA & a1 else 2
     mis = popcount(M)
     g += mis + popcount(M & ~a0) + popcount(M & ~a1)
     return mis, g
@@ -257,7 +253,6 @@ def beam_plan(start: TaskState, *, width: int, timeout_s: float, seed: int = 0,
         raise StateError("beam_plan: one rack of at most 64 holes only")
     if start.is_solved():
         return []
-    R, C = lay.shapes[0]
     rows = start.to_rows()[lay.names[0]]
     plan = _search(rows, lay.goals[0], width, max_depth, seed, timeout_s)
     if plan is None:
