@@ -79,8 +79,21 @@ def test_building_plans_a_crowded_rack_the_climbs_cannot():
                              log=lambda *entry: log.append(entry))
     assert pairs is not None
     assert replay(start, moves_of(start, pairs)).is_solved()
-    assert [(k, sweep, seed) for k, sweep, seed, *_ in log] == [(0, "down", 0), (1, "up", 0)]
-    assert log[-1][4] == "solved" and log[0][4] != "solved"
+    # attempts take the sweeps in turn, then the next seed; this rack needs more than the first
+    assert [(k, sweep, seed) for k, sweep, seed, *_ in log] == [(k, SWEEPS[k % 4], k // 4) for k in range(len(log))]
+    assert len(log) >= 2 and log[-1][4] == "solved" and all(entry[4] != "solved" for entry in log[:-1])
+
+
+def test_an_attempt_stops_at_a_sub_goal_it_cannot_decide_in_time():
+    start = TaskState.from_problem(problem(RACK_40))
+    pairs, outcome = build_attempt(start, 0, "down", deadline=time.monotonic() + 20, query_s=0.0)
+    assert outcome.startswith("a sub-goal undecided within 0 s, 25 misplaced")  # no SAT answer in 0 s: stops
+    replay(start, moves_of(start, pairs))  # what it did before that is legal
+    # round 12's way (the fewest moves within every horizon, no cap) gets past that sub-goal
+    pairs, outcome = build_attempt(start, 0, "down", deadline=time.monotonic() + 20,
+                                   horizons=(6, 9, 12, 14), fewest_within=14, query_s=float("inf"))
+    assert "undecided" not in outcome and len(pairs) > 0
+    replay(start, moves_of(start, pairs))
 
 
 def test_fast_mode_plans_the_crowded_rack_by_building(monkeypatch):

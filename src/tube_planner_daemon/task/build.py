@@ -20,8 +20,10 @@ This module chooses the end first and fills it in an order known to work:
    reverse-peels with the locked holes fixed, :func:`.fill.unfillable_mask`), one that holds
    its type already is locked at once, unless that walls in a tube that is not locked (the
    present occupancy must peel with the locked holes fixed); otherwise SAT
-   (:class:`.sat.HoldGoal`) finds the fewest moves, up to the largest horizon, after which
-   every locked hole holds its type again and one of the window's holes holds its own.
+   (:class:`.sat.HoldGoal`) finds moves after which every locked hole holds its type again
+   and one of the window's holes holds its own: the fewest within 6 moves, else any plan within
+   14 (asked at once: a refutation of each bound up to 14 could take the attempt's whole time,
+   round 13), within :data:`_QUERY_S`; the caller removes detours from the whole plan.
    An attempt that stops before its time is up with at most :data:`_ENDGAME_LEFT` tubes
    misplaced asks SAT for the whole rest (the problem's own goal) within :data:`_ENDGAME_MOVES`
    moves.
@@ -49,7 +51,8 @@ __all__ = ["NO_FINAL", "SWEEPS", "build_attempt", "build_order", "final_occupanc
 _EMPTY_B = ord(".")
 SWEEPS = ("down", "up", "right", "left")  #: build directions, in the order attempts take them
 _WINDOW = 5  #: lock candidates: the next this many holes of the build order that keep the rest buildable
-_HORIZONS = (6, 9, 12, 14)  #: SAT sub-goals: horizons tried in turn (the fewest moves within the largest)
+_HORIZONS = (6, 14)  #: SAT sub-goals: horizons tried in turn; within the first the fewest moves, ...
+_QUERY_S = 1.5  #: ... within the larger ones any plan (round 13), all within this many seconds per sub-goal
 _MAX_MOVES = 400  #: an attempt stops beyond this many moves
 _ENDGAME_LEFT = 6  #: an attempt stopped with at most this many tubes misplaced asks SAT for the rest ...
 _ENDGAME_MOVES = 12  #: ... within this many moves
@@ -139,12 +142,17 @@ def final_with_order(start: TaskState, seed: int, sweep: str,
 
 
 def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, window: int = _WINDOW,
-                  horizons: tuple[int, ...] = _HORIZONS) -> tuple[Pairs, str]:
+                  horizons: tuple[int, ...] = _HORIZONS, fewest_within: int | None = None,
+                  query_s: float = _QUERY_S) -> tuple[Pairs, str]:
     """One attempt (steps 1-3 of the module docstring): ``(moves as padded (src, dst), outcome)``;
-    the outcome is ``"solved"`` when the moves reach the goal, else why the attempt stopped."""
+    the outcome is ``"solved"`` when the moves reach the goal, else why the attempt stopped.
+    Sub-goals: the fewest moves within every horizon up to ``fewest_within`` (default: the first
+    horizon), any plan within each larger one, at most ``query_s`` per sub-goal; round 12's
+    search is ``horizons=(6, 9, 12, 14), fewest_within=14, query_s=inf``."""
     from tube_planner_daemon.task.sat import HoldGoal, SatPlanner  # pysat is loaded only when needed
 
     lay = start.layout
+    fewest = horizons[0] if fewest_within is None else fewest_within
     chosen = final_with_order(start, seed, sweep)
     if chosen is None:
         return [], NO_FINAL
@@ -186,20 +194,29 @@ def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, w
                 return _endgame(start, cells, pairs, why, deadline)
             found = None
             low = 1
-            for horizon in horizons:  # every smaller bound refuted first: the fewest moves
+            undecided = False
+            query_end = min(deadline, time.monotonic() + query_s)
+            for horizon in horizons:
+                # up to ``fewest`` every smaller bound refuted first (the fewest moves); beyond it
+                # any plan within the horizon, which is often found long before a refutation
+                bounds = range(low, horizon + 1) if horizon <= fewest else (horizon,)
                 with SatPlanner(TaskState(lay, bytes(cells)), horizon, goal=HoldGoal(dict(locked), want)) as sat:
-                    for moves in range(low, horizon + 1):
-                        answer = sat.plan_within(moves, deadline=deadline)
+                    for moves in bounds:
+                        answer = sat.plan_within(moves, deadline=query_end)
                         if not answer.exhausted:
                             found = answer.pairs
+                            undecided = found is None
                             break
                 low = horizon + 1
-                if found is not None or time.monotonic() > deadline:
+                if found is not None or undecided:
                     break
             if found is None:
                 if time.monotonic() > deadline:
                     return pairs, f"out of time, {left} misplaced, {len(locked)} locked"
-                why = f"no sub-plan within {horizons[-1]} moves, {left} misplaced, {len(locked)} locked"
+                if undecided:
+                    why = f"a sub-goal undecided within {query_s:g} s, {left} misplaced, {len(locked)} locked"
+                else:
+                    why = f"no sub-plan within {horizons[-1]} moves, {left} misplaced, {len(locked)} locked"
                 return _endgame(start, cells, pairs, why, deadline)
             for s, d in found:
                 cells[d], cells[s] = cells[s], _EMPTY_B
@@ -224,16 +241,17 @@ def _endgame(start: TaskState, cells: bytearray, pairs: Pairs, why: str, deadlin
 
 
 def plan_by_building(start: TaskState, *, deadline: float, attempt_s: float, max_attempts: int | None = None,
-                     log: Callable[[int, str, int, Pairs, str, float], None] | None = None) -> Pairs | None:
-    """Attempts (:func:`build_attempt`) over :data:`SWEEPS` in turn, then the next seed, each
-    within ``attempt_s``, until one reaches the goal (its moves), ``deadline`` passes or
-    ``max_attempts`` failed (None). ``log(k, sweep, seed, moves, outcome, seconds)`` is called
-    after each attempt."""
+                     log: Callable[[int, str, int, Pairs, str, float], None] | None = None,
+                     **attempt_kw) -> Pairs | None:
+    """Attempts (:func:`build_attempt`, with ``attempt_kw``) over :data:`SWEEPS` in turn, then
+    the next seed, each within ``attempt_s``, until one reaches the goal (its moves), ``deadline``
+    passes or ``max_attempts`` failed (None). ``log(k, sweep, seed, moves, outcome, seconds)`` is
+    called after each attempt."""
     k = 0
     while time.monotonic() < deadline and (max_attempts is None or k < max_attempts):
         sweep, seed = SWEEPS[k % len(SWEEPS)], k // len(SWEEPS)
         t = time.monotonic()
-        pairs, outcome = build_attempt(start, seed, sweep, deadline=min(deadline, t + attempt_s))
+        pairs, outcome = build_attempt(start, seed, sweep, deadline=min(deadline, t + attempt_s), **attempt_kw)
         if log is not None:
             log(k, sweep, seed, pairs, outcome, time.monotonic() - t)
         if outcome == "solved":

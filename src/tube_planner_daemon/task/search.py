@@ -698,7 +698,8 @@ def _search_fast(
     complete best-first search.
 
     Stage 0: the focused search (:class:`.focused.FocusedSearch` with the simple filters and the
-    weight map's records) for :data:`_FOCUSED_SHARE` of the budget; a plan at the admissible
+    weight map's records) for :data:`_FOCUSED_SHARE` of the budget (:data:`_FOCUSED_SHARE_CROWDED`
+    where stage 2a may run); a plan at the admissible
     bound is returned at once, any other plan is the one the stages below must beat (the first
     climb is abandoned once it is as long). The stages below run as with the budget left.
     Stage -1, if the problem has an empty buffer rack (goal ``.`` everywhere), no weight-map
@@ -710,7 +711,7 @@ def _search_fast(
     Stage 2, only if every climb got stuck: one more deterministic climb whose guide counts
     the goal holes the misplaced tubes lack (:func:`.fill.fill_shortfall`) and which digs up
     to :data:`_DEEP_DEPTH` moves deep on plateaus. Stage 2a, if that gets stuck too on a
-    crowded rack (at least :data:`_BUILD_DENSITY` of the holes full), without weight-map records
+    crowded rack (at least :data:`_STUCK_BUILD_DENSITY` of the holes full), without weight-map records
     and without a budget in expansions: :mod:`.build` fills a chosen final state hole by hole
     (at most :data:`_BUILD_ATTEMPTS` attempts of :data:`_BUILD_ATTEMPT_S`, until
     :data:`_BUILD_SHARE` of the time budget).
@@ -769,8 +770,9 @@ def _search_fast(
     # stage 0: the focused search (focused.py) with the simple filters, within a share of the budget
     # the weight map as the search consults it (records, and e.g. a gripper footprint: no records needed)
     focused = FocusedSearch(start, SimpleFilter(start.layout), weight_map=wm if exp.use_wm else None)
-    have, n = _focused_plan(focused, start, exp, timeout_s=_FOCUSED_SHARE * timeout_s,  # 0: stage 0 off
-                            max_expanded=None if budget < 0 else max(1, int(_FOCUSED_SHARE * budget)))
+    share = _FOCUSED_SHARE_CROWDED if budget < 0 and not exp.use_wm and _crowded(start) else _FOCUSED_SHARE
+    have, n = _focused_plan(focused, start, exp, timeout_s=share * timeout_s,  # 0: stage 0 off
+                            max_expanded=None if budget < 0 else max(1, int(share * budget)))
     counts["expanded"] += n
     if buffered is not None and (have is None or len(buffered) < len(have)):
         have = buffered  # the plan through the buffer rack (buffer.py, above), for the stages below to beat
@@ -830,7 +832,7 @@ def _search_fast(
         except _Budget:
             return budget_result()
         exp.fill_weight = _UNFILLABLE if exp.use_wm else 0
-    if best is None and stuck and budget < 0 and not exp.use_wm and _crowded(start):
+    if best is None and stuck and budget < 0 and not exp.use_wm and _crowded(start, _STUCK_BUILD_DENSITY):
         # a crowded rack (build.py): fill a chosen final state hole by hole, within a share of the time
         best = _built_plan(start, exp, deadline=t1 + _BUILD_SHARE * left_s)
         if best is None and beam:
@@ -907,8 +909,9 @@ def _search_fast(
     return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, proved, counts["expanded"], elapsed)
 
 
-_BUILD_DENSITY = 0.75  #: build.py runs on racks with at least this share of their holes full ...
-_BUILD_SHARE = 0.8  #: ... until this share of the time budget left after stage 0 ...
+_BUILD_DENSITY = 0.75  #: crowded racks: at least this share of their holes full (the time is shared for stage 2a) ...
+_STUCK_BUILD_DENSITY = 0.7  #: ... build.py runs once every climb got stuck on racks at least this full (round 13) ...
+_BUILD_SHARE = 0.9  #: ... until this share of the time budget left after stage 0 (0.8 before round 13) ...
 _BUILD_ATTEMPT_S = 2.5  #: ... each attempt within this many seconds ...
 _BUILD_ATTEMPTS = 12  #: ... and at most this many attempts (three per sweep)
 
@@ -1021,10 +1024,10 @@ def _beam_first(start: TaskState, exp: _Expander, bound: int, runs: tuple[tuple[
     return best
 
 
-def _crowded(start: TaskState) -> bool:
-    """True if at least :data:`_BUILD_DENSITY` of the holes hold a tube."""
+def _crowded(start: TaskState, density: float | None = None) -> bool:
+    """True if at least ``density`` (default :data:`_BUILD_DENSITY`) of the holes hold a tube."""
     lay = start.layout
-    return start.occupancy.bit_count() >= _BUILD_DENSITY * lay.real_mask.bit_count()
+    return start.occupancy.bit_count() >= (_BUILD_DENSITY if density is None else density) * lay.real_mask.bit_count()
 
 
 def _built_plan(start: TaskState, exp: _Expander, *, deadline: float) -> list[tuple[int, int]] | None:
@@ -1060,6 +1063,8 @@ def _polished(start: TaskState, exp: _Expander, pairs: list[tuple[int, int]], *,
 
 _OPTIMAL_FAST_SHARE = 0.5  #: optimal mode: share of the budget for the default mode's search for a first plan
 _FOCUSED_SHARE = 0.1  #: stage 0, the focused search, stops after this share of the time (and expansion) budget
+_FOCUSED_SHARE_CROWDED = 0.05  #: ... and this on crowded racks (_BUILD_DENSITY full) without records or an expansion
+#: budget, where stage 2a (build.py) needs the time (round 13)
 _FOCUSED_LATE_SHARE = 0.75  #: stage 2b: when the escapes fail, it resumes for this share of the time left
 
 
