@@ -699,7 +699,7 @@ def _search_fast(
 
     Stage 0: the focused search (:class:`.focused.FocusedSearch` with the simple filters and the
     weight map's records) for :data:`_FOCUSED_SHARE` of the budget (:data:`_FOCUSED_SHARE_CROWDED`
-    where stage 2a may run); a plan at the admissible
+    on racks at least :data:`_BUILD_DENSITY` full, where stage 2a needs the time); a plan at the admissible
     bound is returned at once, any other plan is the one the stages below must beat (the first
     climb is abandoned once it is as long). The stages below run as with the budget left.
     Stage -1, if the problem has an empty buffer rack (goal ``.`` everywhere), no weight-map
