@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import statistics
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from task_planner import SHAPES, single_rack  # noqa: E402
+from task_planner import single_racks  # noqa: E402
 
 from tube_planner_daemon.task import TaskState, plan_task  # noqa: E402
 from tube_planner_daemon.task.beam import beam_plan, warm_up  # noqa: E402
@@ -53,8 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     widths = [int(x) for x in args.widths.split(",")]
     warm_up()  # load numba's cache (or compile)
     for size in [int(x) for x in args.sizes.split(",")]:
-        rng0 = random.Random(f"3-single-{size}")
-        problems = [single_rack(size, SHAPES[i % 4], 2 + i % 3, rng0) for i in range(12)]
+        problems = single_racks(size)
         chosen = range(12) if args.instances is None else [int(x) for x in args.instances.split(",")]
         ratios: dict[str, list[float]] = {"fast": []}
         times: dict[str, list[float]] = {"fast": []}

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import random
 import statistics
 import sys
 import time
@@ -26,7 +25,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from probe_beam import replay_ok  # noqa: E402
-from task_planner import SHAPES, single_rack  # noqa: E402
+from task_planner import single_racks  # noqa: E402
 
 from tube_planner_daemon.task import TaskState, TaskStatus, plan_task  # noqa: E402
 from tube_planner_daemon.task.build import _HORIZONS, _QUERY_S, plan_by_building  # noqa: E402
@@ -49,8 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     racks = 0
     for size in [int(x) for x in args.sizes.split(",")]:
         for seed in [int(x) for x in args.seeds.split(",")]:
-            rng0 = random.Random(f"{seed}-single-{size}")
-            problems = [single_rack(size, SHAPES[i % 4], 2 + i % 3, rng0) for i in range(12)]
+            problems = single_racks(size, seed=seed)
             for i, p in enumerate(problems):
                 screen = plan_task(p, timeout_s=args.screen)
                 if screen.status is TaskStatus.INFEASIBLE:

@@ -21,14 +21,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
 import statistics
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from task_planner import SHAPES, single_rack  # noqa: E402
+from task_planner import single_racks  # noqa: E402
 
 from tube_planner_daemon.task import WeightMap  # noqa: E402
 from tube_planner_daemon.task.build import SWEEPS, build_attempt  # noqa: E402
@@ -61,8 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--save", help="directory for the plans found (JSON)")
     args = ap.parse_args(argv)
     horizons = tuple(int(x) for x in args.horizons.split(","))
-    rng = random.Random("3-single-40")
-    problems = [single_rack(40, SHAPES[i % 4], 2 + i % 3, rng) for i in range(12)]
+    problems = single_racks(40)
     print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, window {args.window}, horizons {horizons}, "
           f"{args.attempt_s:g} s per attempt")
     summary = []

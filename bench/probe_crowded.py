@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import random
 import statistics
 import sys
 import time
@@ -27,7 +26,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from probe_beam import replay_ok  # noqa: E402
-from task_planner import SHAPES, single_rack  # noqa: E402
+from task_planner import single_racks  # noqa: E402
 
 import tube_planner_daemon.task.build as build  # noqa: E402
 import tube_planner_daemon.task.search as search  # noqa: E402
@@ -57,8 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     for size in [int(x) for x in args.sizes.split(",")]:
         solved, timeouts, ratios, times, infeasible = [], [], [], [], 0
         for seed in [int(x) for x in args.seeds.split(",")]:
-            rng0 = random.Random(f"{seed}-single-{size}")
-            problems = [single_rack(size, SHAPES[i % 4], 2 + i % 3, rng0) for i in range(12)]
+            problems = single_racks(size, seed=seed)
             for i, p in enumerate(problems):
                 t = time.perf_counter()
                 res = plan_task(p, timeout_s=args.timeout)

@@ -98,6 +98,13 @@ def single_rack(n_tubes: int, shape: str, n_types: int, rng: random.Random) -> P
     return Problem(racks=(RackProblem("main", "rack_5x10", state, tuple(goal)),))
 
 
+def single_racks(n_tubes: int, count: int = 12, seed: int = 3) -> list[Problem]:
+    """The first ``count`` one-rack instances of ``n_tubes`` tubes drawn with ``seed``, as the
+    table's one-rack rows (and the buffer rows) draw them; for probes and tests that pin them."""
+    rng = random.Random(f"{seed}-single-{n_tubes}")
+    return [single_rack(n_tubes, SHAPES[i % len(SHAPES)], 2 + i % 3, rng) for i in range(count)]
+
+
 def separation(n_tubes: int, n_types: int, rng: random.Random) -> Problem:
     """Two racks: keep type 1 in ``source``, move the other types into the empty ``target``."""
     types = "123456789"[:n_types]

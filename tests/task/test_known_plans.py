@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import json
 import pathlib
-import random
-import sys
 
 import pytest
 
+from tests.task.bench_racks import single_racks
 from tube_common.problem import Problem, RackProblem
 from tube_planner_daemon.task import TaskMove, TaskState, plan_lower_bound
 from tube_planner_daemon.task.state import is_legal
@@ -42,13 +41,7 @@ def test_stored_plan_is_legal_and_reaches_the_goal(path):
 
 @pytest.mark.parametrize("path", PLANS, ids=lambda p: p.stem)
 def test_stored_problem_is_the_benchmark_instance(path):
-    sys.path.insert(0, str(ROOT / "bench"))
-    try:
-        from task_planner import SHAPES, single_rack
-    finally:
-        sys.path.remove(str(ROOT / "bench"))
     data = json.loads(path.read_text())
-    rng = random.Random("3-single-40")
-    problems = [single_rack(40, SHAPES[i % 4], 2 + i % 3, rng) for i in range(12)]
+    problems = single_racks(40)
     rack = problems[data["instance"]].racks[0]
     assert list(rack.state) == data["state"] and list(rack.goal) == data["goal"]

@@ -3,14 +3,12 @@ reach the goal, it finds none where none exists, and what the fast mode makes of
 
 from __future__ import annotations
 
-import random
-import sys
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tests.task.bench_racks import single_racks
 from tests.task.test_task_sat import moves_of
 from tests.task.test_task_search import bfs_optimum, problem, replay, small_problems
 from tube_common.errors import StateError
@@ -71,12 +69,7 @@ def test_beam_only_for_one_rack_of_at_most_64_holes():
 def test_the_fast_mode_takes_the_beams_plan_on_a_35_tube_rack():
     """Instance 4 of the benchmark's 35-tube racks: the fast mode alone made 45 moves (round 11);
     with the beam's plan to beat, at most 36 (beam.py alone: 30-32, `bench/probe_beam.py`)."""
-    sys.path.insert(0, "bench")
-    from task_planner import SHAPES, single_rack
-
-    rng0 = random.Random("3-single-35")
-    problems = [single_rack(35, SHAPES[i % 4], 2 + i % 3, rng0) for i in range(12)]
-    p = problems[4]
+    p = single_racks(35)[4]
     res = plan_task(p, timeout_s=10.0)
     assert res.status.value == "solved"
     assert replay(TaskState.from_problem(p), res.moves).is_solved()

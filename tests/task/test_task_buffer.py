@@ -3,24 +3,19 @@ enough, and what the fast mode makes of them on the crowded benchmark racks."""
 
 from __future__ import annotations
 
-import pathlib
-import random
-import sys
-
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from tests.task.bench_racks import single_racks, with_buffer
 from tests.task.test_task_sat import moves_of
 from tests.task.test_task_search import problem, replay
-from tube_common.problem import Problem, RackProblem
+from tube_common.problem import Problem
 from tube_planner_daemon.task import TaskState, TaskStatus, plan_task
 from tube_planner_daemon.task.buffer import buffer_slots, plan_with_buffer, plan_with_buffer_best
 from tube_planner_daemon.task.frozen import frozen_mask
 from tube_planner_daemon.task.search import capacity_problem
 from tube_planner_daemon.task.state import pattern_masks
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def buffered(main_state: str, main_goal: str, buffer_shape: tuple[int, int]) -> TaskState:
@@ -97,13 +92,7 @@ def test_with_a_small_buffer_every_move_is_legal_and_solved_means_solved(start, 
 
 
 def benchmark_racks() -> list[Problem]:
-    sys.path.insert(0, str(ROOT / "bench"))
-    try:
-        from task_planner import SHAPES, single_rack, with_buffer
-    finally:
-        sys.path.remove(str(ROOT / "bench"))
-    rng = random.Random("3-single-40")
-    return [with_buffer(single_rack(40, SHAPES[i % 4], 2 + i % 3, rng)) for i in range(12)]
+    return [with_buffer(p) for p in single_racks(40)]
 
 
 def test_every_crowded_benchmark_rack_without_frozen_tubes_is_built_through_the_buffer():
@@ -147,13 +136,7 @@ def test_a_crowded_timeout_says_a_buffer_would_help():
 def test_a_crowded_rack_without_a_plan_says_a_buffer_may_give_one():
     """45-tube instance 6: the racks alone have no plan (the search space is exhausted), with an
     empty buffer rack beside them one is found."""
-    sys.path.insert(0, str(ROOT / "bench"))
-    try:
-        from task_planner import SHAPES, single_rack, with_buffer
-    finally:
-        sys.path.remove(str(ROOT / "bench"))
-    rng = random.Random("3-single-45")
-    alone = [single_rack(45, SHAPES[i % 4], 2 + i % 3, rng) for i in range(7)][6]
+    alone = single_racks(45, count=7)[6]
     res = plan_task(alone, timeout_s=10.0)
     assert res.status is TaskStatus.INFEASIBLE
     assert res.reason.startswith("no sequence of legal moves reaches the goal")

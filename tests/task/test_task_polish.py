@@ -3,20 +3,17 @@ what the fast mode makes of it on a crowded rack."""
 
 from __future__ import annotations
 
-import pathlib
 import random
-import sys
 import time
 
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from tests.task.bench_racks import single_racks
 from tests.task.test_task_sat import far, moves_of
 from tests.task.test_task_search import bfs_optimum, problem, replay, small_problems
 from tube_planner_daemon.task import TaskState, plan_task
 from tube_planner_daemon.task.polish import polish_plan
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def pairs_of(state: TaskState, moves) -> list[tuple[int, int]]:
@@ -88,12 +85,7 @@ def test_an_undecided_question_leaves_the_plan_as_it_was():
 def test_the_fast_mode_polishes_long_plans_on_a_crowded_rack():
     # benchmark instance 8 of 35 tubes (seed 3): the climbs' plan is over 1.4x the bound; polishing
     # shortens it (before round 11 the fast mode returned 72 moves for it, 2.4x the strong bound)
-    sys.path.insert(0, str(ROOT / "bench"))
-    from task_planner import SHAPES, single_rack
-
-    rng = random.Random("3-single-35")
-    problems = [single_rack(35, SHAPES[i % 4], 2 + i % 3, rng) for i in range(9)]
-    p = problems[8]
+    p = single_racks(35, count=9)[8]
     res = plan_task(p, timeout_s=10)
     assert res.solved
     assert replay(TaskState.from_problem(p), res.moves).is_solved()

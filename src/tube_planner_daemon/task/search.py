@@ -739,7 +739,9 @@ def _search_fast(
         return TaskPlanResult(TaskStatus.SOLVED, "", (), 0, 0, True, 0, time.monotonic() - t0)
     counts = {"expanded": 0, "best": lb}
     buffered = None
-    if not exp.use_wm and budget < 0:
+    # no weight-map records and no budget in expansions: the stages that need neither may run
+    free = not exp.use_wm and budget < 0
+    if free:
         # an empty buffer rack (buffer.py): the other racks alone first, then a plan through it
         early = _with_buffer_rack(start, exp, w, t0, timeout_s)
         if isinstance(early, TaskPlanResult):
@@ -770,13 +772,13 @@ def _search_fast(
     # stage 0: the focused search (focused.py) with the simple filters, within a share of the budget
     # the weight map as the search consults it (records, and e.g. a gripper footprint: no records needed)
     focused = FocusedSearch(start, SimpleFilter(start.layout), weight_map=wm if exp.use_wm else None)
-    share = _FOCUSED_SHARE_CROWDED if budget < 0 and not exp.use_wm and _crowded(start) else _FOCUSED_SHARE
+    share = _FOCUSED_SHARE_CROWDED if free and _crowded(start) else _FOCUSED_SHARE
     have, n = _focused_plan(focused, start, exp, timeout_s=share * timeout_s,  # 0: stage 0 off
                             max_expanded=None if budget < 0 else max(1, int(share * budget)))
     counts["expanded"] += n
     if buffered is not None and (have is None or len(buffered) < len(have)):
         have = buffered  # the plan through the buffer rack (buffer.py, above), for the stages below to beat
-    beam = not exp.use_wm and budget < 0 and _beam_wanted(start)
+    beam = free and _beam_wanted(start)
     if beam and (have is None or len(have) > bound):
         # a crowded single rack (beam.py): the compiled beam's plan, for the stages below to beat
         runs = _BEAM_RUNS_CROWDED if _crowded(start) else _BEAM_RUNS
@@ -832,7 +834,7 @@ def _search_fast(
         except _Budget:
             return budget_result()
         exp.fill_weight = _UNFILLABLE if exp.use_wm else 0
-    if best is None and stuck and budget < 0 and not exp.use_wm and _crowded(start, _STUCK_BUILD_DENSITY):
+    if best is None and stuck and free and _crowded(start, _STUCK_BUILD_DENSITY):
         # a crowded rack (build.py): fill a chosen final state hole by hole, within a share of the time
         best = _built_plan(start, exp, deadline=t1 + _BUILD_SHARE * left_s)
         if best is None and beam:
@@ -900,7 +902,7 @@ def _search_fast(
     if len(pairs) > bound:
         pairs = _refine(start, exp, pairs, bound, counts, deadline=deadline, budget=budget, t0=t1, timeout_s=left_s)
     long_plan = len(pairs) >= _POLISH_RATIO * bound or len(pairs) - bound >= _POLISH_SLACK
-    if long_plan and not exp.use_wm and budget < 0:
+    if long_plan and free:
         polish_s = min(_POLISH_SHARE * timeout_s, _POLISH_S_PER_MOVE * len(pairs))
         pairs = _polished(start, exp, pairs, deadline=min(deadline, time.monotonic() + polish_s))
     moves = _plan_moves(start, pairs)
