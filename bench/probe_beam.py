@@ -8,11 +8,15 @@ medians. (The round's "digging guide" column came from this probe's first versio
 
 Usage:
     .venv/bin/python bench/probe_beam.py --sizes 30,35 --widths 500,2000 --timeout 5
+    # round 14: 40-tube instance 2 is feasible (a 71-move plan at width 60000, beam seed 1)
+    .venv/bin/python bench/probe_beam.py --sizes 40 --instances 2 --widths 60000 --seeds 1 --timeout 400 \
+        --no-fast --save tests/task/data/plans_40
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import sys
@@ -42,14 +46,35 @@ def replay_ok(problem, pairs) -> bool:
     return st.is_solved()
 
 
+def save(folder: str, size: int, i: int, problem, pairs, how: str) -> None:
+    """Write a replayed plan as ``folder/instance<i>.json`` (the format of tests/task/data/plans_40)."""
+    st = TaskState.from_problem(problem)
+    moves = []
+    for s, d in pairs:
+        m = TaskMove(st.tube_at(st.layout.holes[s]), st.layout.holes[s], st.layout.holes[d])
+        moves.append(m.to_dict())
+        st = st.apply(m)
+    rack = problem.racks[0]
+    path = os.path.join(folder, f"instance{i}.json")
+    with open(path, "w") as f:
+        json.dump({"instance": i, "tubes": size, "found_by": how, "state": list(rack.state), "goal": list(rack.goal),
+                   "moves": moves}, f)
+    print(f"  saved {path} ({len(moves)} moves)", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="30,35")
     ap.add_argument("--widths", default="500,2000", help="beam widths, comma-separated")
     ap.add_argument("--timeout", type=float, default=5.0, help="per beam run [s]")
     ap.add_argument("--instances", default=None, help="instance numbers, comma-separated (default all 12)")
+    ap.add_argument("--seeds", default="0", help="beam seeds (ties broken at random), comma-separated")
+    ap.add_argument("--no-fast", action="store_true", help="skip the fast mode's run")
+    ap.add_argument("--save", default=None, help="write each beam plan as instance<N>.json into this folder "
+                                                  "(the format of tests/task/data/plans_40)")
     args = ap.parse_args(argv)
     widths = [int(x) for x in args.widths.split(",")]
+    seeds = [int(x) for x in args.seeds.split(",")]
     warm_up()  # load numba's cache (or compile)
     for size in [int(x) for x in args.sizes.split(",")]:
         problems = single_racks(size)
@@ -60,26 +85,31 @@ def main(argv: list[str] | None = None) -> int:
         for i in chosen:
             p = problems[i]
             lb = TaskState.from_problem(p).misplaced()
-            t = time.perf_counter()
-            res = plan_task(p, timeout_s=10.0)
-            tf = time.perf_counter() - t
-            cells = [f"instance {i:2d}, lower bound {lb:2d}: fast {res.status.value} "
-                     f"{res.n_moves if res.moves else '-'} moves {tf:.2f} s"]
-            solved = bool(res.moves)
+            cells = [f"instance {i:2d}, lower bound {lb:2d}"]
+            solved = not args.no_fast
+            if solved:
+                t = time.perf_counter()
+                res = plan_task(p, timeout_s=10.0)
+                tf = time.perf_counter() - t
+                cells[0] += f": fast {res.status.value} {res.n_moves if res.moves else '-'} moves {tf:.2f} s"
+                solved = bool(res.moves)
             if solved:
                 ratios["fast"].append(res.n_moves / lb)
                 times["fast"].append(tf)
             for W in widths:
-                key = f"beam {W}"
-                t = time.perf_counter()
-                plan = beam_plan(TaskState.from_problem(p), width=W, timeout_s=args.timeout)
-                dt = time.perf_counter() - t
-                if plan is not None and not replay_ok(p, plan):
-                    raise SystemExit(f"instance {i}: the beam's plan breaks the filters")
-                cells.append(f"{key}: {len(plan) if plan else '-'} moves {dt:.2f} s")
-                if solved and plan:
-                    ratios.setdefault(key, []).append(len(plan) / lb)
-                    times.setdefault(key, []).append(dt)
+                for seed in seeds:
+                    key = f"beam {W}" + (f" seed {seed}" if len(seeds) > 1 else "")
+                    t = time.perf_counter()
+                    plan = beam_plan(TaskState.from_problem(p), width=W, timeout_s=args.timeout, seed=seed)
+                    dt = time.perf_counter() - t
+                    if plan is not None and not replay_ok(p, plan):
+                        raise SystemExit(f"instance {i}: the beam's plan breaks the filters")
+                    cells.append(f"{key}: {len(plan) if plan else '-'} moves {dt:.2f} s")
+                    if plan and args.save:
+                        save(args.save, size, i, p, plan, f"beam width {W}, seed {seed}, {dt:.0f} s")
+                    if solved and plan:
+                        ratios.setdefault(key, []).append(len(plan) / lb)
+                        times.setdefault(key, []).append(dt)
             print(" | ".join(cells), flush=True)
         for key in ratios:
             if ratios[key]:

@@ -1,6 +1,7 @@
 """Plans for crowded racks that the fast mode does not solve within its budget, kept as facts.
 
-``tests/task/data/plans_40/*.json`` holds plans found by ``bench/probe_build_order.py`` for
+``tests/task/data/plans_40/*.json`` holds plans found by ``bench/probe_build_order.py`` (instances
+4, 5 and 10) and ``bench/probe_beam.py`` at width 60000 (instance 2, round 14) for
 40-tube racks of ``bench/task_planner.py`` (seed 3): each one is replayed here against the
 six filters and must reach the goal. They prove those racks feasible (docs/task_planner.md,
 round 9); the fast mode's 10 s budget does not find them.
