@@ -4,7 +4,8 @@
 4, 5 and 10) and ``bench/probe_beam.py`` at width 60000 (instance 2, round 14) for
 40-tube racks of ``bench/task_planner.py`` (seed 3): each one is replayed here against the
 six filters and must reach the goal. They prove those racks feasible (docs/task_planner.md,
-round 9); the fast mode's 10 s budget does not find them.
+rounds 9 and 14). When they were found the fast mode did not solve them within 10 s; since
+rounds 12-13 it solves 4, 5 and 10, not 2.
 """
 
 from __future__ import annotations
