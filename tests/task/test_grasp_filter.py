@@ -108,3 +108,24 @@ def test_separation_is_planned_by_the_first_stage():
     assert full.solved and best <= full.n_moves <= res.n_moves
     if full.optimal:
         assert full.n_moves == best
+
+
+def test_focused_search_looks_at_the_clock_at_every_expansion(monkeypatch):
+    # round 14: on crowded racks one expansion takes up to ~0.1 s, and a check every 32 expansions
+    # let a 0.5 s share run 1 s. A clock that advances 10 ms per reading: a 50 ms budget ends
+    # after a handful of expansions, never 32
+    from tests.task.bench_racks import single_racks
+    import tube_planner_daemon.task.focused as focused
+
+    class Clock:
+        now = 0.0
+
+        def monotonic(self) -> float:
+            self.now += 0.01
+            return self.now
+
+    state = TaskState.from_problem(single_racks(40)[2])  # crowded, not solved by the focused search
+    monkeypatch.setattr(focused, "time", Clock())
+    res = plan_focused(state, SimpleFilter(state.layout), timeout_s=0.05)
+    assert res.status is TaskStatus.TIMEOUT
+    assert 0 < res.expanded <= 8

@@ -61,7 +61,6 @@ _BUFFERS = 3  #: buffer holes tried per tube that needs one
 _DIRECT = 6  #: goal holes tried per tube (the least harmful)
 _BLOCKERS = 3  #: blockers moved per blocked tube or hole
 _PACK_STATES = 3000  #: fill orders examined per region before the shortfall counts as zero
-_CHECK_EVERY = 32  #: expansions between clock checks
 _MEMO_STATES = 4096  #: states whose grasp masks are memoised (cleared when full)
 _DIG_DEPTH = 2  #: dig sequences: blockers of blockers ... this many levels down
 _DIG_REMOVALS = 8  #: ... and at most this many blockers removed per tube
@@ -503,7 +502,9 @@ class _Planner:
                 moves = tuple(TaskMove(chr(k), lay.holes[s], lay.holes[d]) for s, d, k in steps)  # type: ignore[arg-type]
                 return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, len(moves) == lb, expanded,
                                       time.monotonic() - t0)
-            over_time = expanded and expanded % _CHECK_EVERY == 0 and time.monotonic() - t0 > timeout_s
+            # the clock at every expansion: on crowded racks one expansion (its macros) takes up to
+            # ~0.1 s, so checking every 32 overran a 0.5 s share by 0.5 s (round 14)
+            over_time = expanded and time.monotonic() - t0 > timeout_s
             if over_time or (max_expanded is not None and expanded >= max_expanded):
                 heapq.heappush(open_, entry)  # not expanded: a later call resumes with it
                 ties[0] = tie
