@@ -6,12 +6,14 @@ Racks are drawn as ``bench/task_planner.py`` draws them (one 5x10 rack, seeds gi
 budget; plans are replayed against the filters. ``--round12`` restores round 12's settings of
 stage 2a (build.py: the fewest moves within horizons 6, 9, 12, 14 for every sub-goal, no cap;
 until 0.8 of the time left; only from 75 % full; stage 0 with 0.1 of the budget on crowded racks)
-so that both can be compared in one sitting. Prints the racks solved, those that timed out, the
+so that both can be compared in one sitting; ``--workers 1`` runs the building attempts one after
+another, as before round 14. Prints the racks solved, those that timed out, the
 number proved infeasible, and the medians over the solved racks.
 
 Usage:
     .venv/bin/python bench/probe_crowded.py --sizes 35,40 --seeds 3,4,5
     .venv/bin/python bench/probe_crowded.py --sizes 35,40 --seeds 3,4,5 --round12
+    .venv/bin/python bench/probe_crowded.py --sizes 40 --seeds 3,4,5 --workers 1   # round 14: attempts one by one
 """
 
 from __future__ import annotations
@@ -49,10 +51,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="3,4,5")
     ap.add_argument("--timeout", type=float, default=10.0)
     ap.add_argument("--round12", action="store_true", help="round 12's settings of stage 2a")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="building attempts at once (search._BUILD_WORKERS; 1: one after another, as before round 14)")
     args = ap.parse_args(argv)
     if args.round12:
         round12()
     label = "round 12" if args.round12 else "this version"
+    if args.workers is not None:
+        search._BUILD_WORKERS = args.workers
+        label += f", {args.workers} building worker{'s' if args.workers > 1 else ''}"
     for size in [int(x) for x in args.sizes.split(",")]:
         solved, timeouts, ratios, times, infeasible = [], [], [], [], 0
         for seed in [int(x) for x in args.seeds.split(",")]:

@@ -107,5 +107,61 @@ def test_fast_mode_plans_the_crowded_rack_by_building(monkeypatch):
     assert res.n_moves > 2 * res.lower_bound  # long, as building plans are
     # without the stage 10 s end in a timeout (300 s did too, docs/task_planner.md round 8)
     monkeypatch.setattr(search, "_BUILD_DENSITY", 1.1)
+    monkeypatch.setattr(search, "_STUCK_BUILD_DENSITY", 1.1)  # the gate of stage 2a itself (round 13)
     short = plan_task(p, timeout_s=10)
     assert short.status is TaskStatus.TIMEOUT
+
+
+def _workers_alive() -> list[int]:
+    """Pids of this process's children that run building attempts (build._Worker)."""
+    import os
+    import pathlib
+
+    out = []
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmd = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == os.getpid() and b"tube_planner_daemon.task.build" in cmd:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def test_attempts_in_worker_processes_plan_the_crowded_rack_and_stop_the_workers():
+    start = TaskState.from_problem(problem(RACK_40))
+    log = []
+    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, workers=2,
+                             log=lambda *entry: log.append(entry))
+    assert pairs is not None
+    assert replay(start, moves_of(start, pairs)).is_solved()
+    # each attempt ran once, with its sweep and seed; the last to end solved it
+    ks = [k for k, *_ in log]
+    assert len(set(ks)) == len(ks) and set(ks) <= set(range(max(ks) + 2))
+    assert all((sweep, seed) == (SWEEPS[k % 4], k // 4) for k, sweep, seed, *_ in log)
+    assert log[-1][4] == "solved" and all(entry[4] != "solved" for entry in log[:-1])
+    assert _workers_alive() == []
+
+
+def test_workers_that_cannot_run_leave_the_attempts_to_this_process(monkeypatch):
+    import tube_planner_daemon.task.build as build
+
+    monkeypatch.setattr(build, "_WORKER_ARGS", ("-c", "import sys; sys.exit(3)"))  # dies at once
+    start = TaskState.from_problem(problem(RACK_40))
+    log = []
+    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, workers=2,
+                             log=lambda *entry: log.append(entry))
+    assert pairs is not None and replay(start, moves_of(start, pairs)).is_solved()
+    # in this process, one after another from the first attempt on, as without workers
+    assert [(k, sweep, seed) for k, sweep, seed, *_ in log] == [(k, SWEEPS[k % 4], k // 4) for k in range(len(log))]
+    assert _workers_alive() == []
+
+
+def test_workers_past_the_deadline_are_stopped():
+    start = TaskState.from_problem(problem(RACK_40))
+    t = time.monotonic()
+    pairs = plan_by_building(start, deadline=t + 0.5, attempt_s=30, workers=2)
+    assert time.monotonic() - t < 10.0  # not the attempts' 30 s: they end at the deadline (margin for a loaded machine)
+    assert pairs is None or replay(start, moves_of(start, pairs)).is_solved()
+    assert _workers_alive() == []

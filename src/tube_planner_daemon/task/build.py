@@ -28,7 +28,9 @@ This module chooses the end first and fills it in an order known to work:
    misplaced asks SAT for the whole rest (the problem's own goal) within :data:`_ENDGAME_MOVES`
    moves.
 4. :func:`plan_by_building`: attempts over the four sweeps, then the next seed, each within
-   its own time, until one reaches the goal, the deadline passes or a number of attempts failed.
+   its own time, until one reaches the goal, the deadline passes or a number of attempts failed;
+   optionally several at once in worker processes (round 14: on 2 cores the 40-tube benchmark
+   racks 4, 5 and 10 are built 1-3 s sooner).
 
 It is incomplete (a failed attempt proves nothing) and its plans are long (on the 40-tube
 benchmark racks 4-6x the misplaced count before the caller removes detours), so the fast
@@ -38,6 +40,9 @@ weight-map records (the SAT encoding does not hold them).
 
 from __future__ import annotations
 
+import os
+import pathlib
+import pickle
 import random
 import time
 from typing import Callable
@@ -57,6 +62,7 @@ _MAX_MOVES = 400  #: an attempt stops beyond this many moves
 _ENDGAME_LEFT = 6  #: an attempt stopped with at most this many tubes misplaced asks SAT for the rest ...
 _ENDGAME_MOVES = 12  #: ... within this many moves
 _ENDGAME_S = 1.0  #: ... and this many seconds (at most)
+_WORKER_ARGS = ("-m", "tube_planner_daemon.task.build")  #: how a worker process (_Worker) is started
 
 Pairs = list[tuple[int, int]]
 
@@ -242,12 +248,23 @@ def _endgame(start: TaskState, cells: bytearray, pairs: Pairs, why: str, deadlin
 
 def plan_by_building(start: TaskState, *, deadline: float, attempt_s: float, max_attempts: int | None = None,
                      log: Callable[[int, str, int, Pairs, str, float], None] | None = None,
-                     **attempt_kw) -> Pairs | None:
+                     workers: int = 1, **attempt_kw) -> Pairs | None:
     """Attempts (:func:`build_attempt`, with ``attempt_kw``) over :data:`SWEEPS` in turn, then
     the next seed, each within ``attempt_s``, until one reaches the goal (its moves), ``deadline``
     passes or ``max_attempts`` failed (None). ``log(k, sweep, seed, moves, outcome, seconds)`` is
-    called after each attempt."""
+    called after each attempt, in the order the attempts end.
+
+    ``workers`` > 1 (round 14): that many attempts at once, each in a worker process of its own
+    (:class:`_Worker`, started for this call and stopped before it returns), so that with as many
+    free cores the attempts take about ``1 / workers`` of the time; the first attempt to reach the
+    goal wins and the others are stopped. A worker that cannot start or dies is dropped, and the
+    attempts go on in this process."""
     k = 0
+    if workers > 1:
+        found, k = _in_workers(start, deadline=deadline, attempt_s=attempt_s, max_attempts=max_attempts, log=log,
+                               workers=workers, attempt_kw=attempt_kw)
+        if found is not None or k < 0:
+            return found
     while time.monotonic() < deadline and (max_attempts is None or k < max_attempts):
         sweep, seed = SWEEPS[k % len(SWEEPS)], k // len(SWEEPS)
         t = time.monotonic()
@@ -258,3 +275,135 @@ def plan_by_building(start: TaskState, *, deadline: float, attempt_s: float, max
             return pairs
         k += 1
     return None
+
+
+class _Worker:
+    """A process that runs attempts for :func:`plan_by_building` (``python -m`` this module): jobs
+    and results are pickled over its stdin and stdout; ``time.monotonic`` is the machine's clock,
+    the same in every process, so a job's deadline holds there. Stopped by :meth:`stop`."""
+
+    def __init__(self) -> None:
+        import subprocess
+        import sys
+
+        import tube_planner_daemon
+
+        src = str(pathlib.Path(tube_planner_daemon.__file__).resolve().parents[1])
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([src, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+        self.proc = subprocess.Popen([sys.executable, *_WORKER_ARGS], env=env,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self.job: tuple[int, str, int] | None = None  # (k, sweep, seed) running
+
+    def send(self, start: TaskState, k: int, seed: int, sweep: str, until: float, attempt_kw: dict) -> None:  # type: ignore[type-arg]
+        assert self.proc.stdin is not None
+        pickle.dump((start, seed, sweep, until, attempt_kw), self.proc.stdin)
+        self.proc.stdin.flush()
+        self.job = (k, sweep, seed)
+
+    def receive(self) -> tuple[Pairs, str, float]:
+        assert self.proc.stdout is not None
+        self.job = None
+        return pickle.load(self.proc.stdout)  # type: ignore[no-any-return]
+
+    def stop(self) -> None:
+        self.proc.kill()
+        self.proc.wait()
+        for pipe in (self.proc.stdin, self.proc.stdout):
+            if pipe is not None:
+                pipe.close()
+
+
+def _in_workers(start: TaskState, *, deadline: float, attempt_s: float, max_attempts: int | None,
+                log: Callable[[int, str, int, Pairs, str, float], None] | None, workers: int,
+                attempt_kw: dict) -> tuple[Pairs | None, int]:  # type: ignore[type-arg]
+    """:func:`plan_by_building`'s attempts in ``workers`` worker processes: ``(plan, -1)`` when one
+    reached the goal, ``(None, -1)`` when the deadline or ``max_attempts`` ended them, and
+    ``(None, k)`` when every worker failed, ``k`` the first attempt not yet tried (the caller goes
+    on in this process)."""
+    import selectors
+
+    launched = 0
+    pool: list[_Worker] = []
+    sel = selectors.DefaultSelector()
+
+    def more() -> bool:
+        return time.monotonic() < deadline and (max_attempts is None or launched < max_attempts)
+
+    def launch(w: _Worker) -> None:
+        nonlocal launched
+        sweep, seed = SWEEPS[launched % len(SWEEPS)], launched // len(SWEEPS)
+        w.send(start, launched, seed, sweep, min(deadline, time.monotonic() + attempt_s), attempt_kw)
+        launched += 1
+
+    def drop(w: _Worker) -> None:
+        nonlocal launched
+        if w.job is not None:
+            launched = min(launched, w.job[0])  # its attempt is tried again, in this process
+        sel.unregister(w.proc.stdout)
+        pool.remove(w)
+        w.stop()
+
+    try:
+        for _ in range(workers):
+            if not more():
+                break
+            try:
+                w = _Worker()
+            except OSError:
+                break
+            pool.append(w)
+            sel.register(w.proc.stdout, selectors.EVENT_READ, w)  # type: ignore[arg-type]
+            try:
+                launch(w)
+            except OSError:
+                drop(w)
+        while any(w.job is not None for w in pool):
+            ready = sel.select(timeout=max(0.0, deadline - time.monotonic()) + 1.0)
+            if not ready:
+                return None, -1  # an attempt overran the deadline by a second: give up on it
+            for key, _ in ready:
+                w = key.data
+                job = w.job
+                try:
+                    pairs, outcome, seconds = w.receive()
+                except (EOFError, OSError, pickle.UnpicklingError):
+                    w.job = job
+                    drop(w)
+                    continue
+                assert job is not None
+                if log is not None:
+                    log(job[0], job[1], job[2], pairs, outcome, seconds)
+                if outcome == "solved":
+                    return pairs, -1
+                if more():
+                    try:
+                        launch(w)
+                    except OSError:
+                        drop(w)
+        if not pool and more():
+            return None, launched  # every worker failed: the rest in this process
+        return None, -1
+    finally:
+        for w in pool:
+            w.stop()
+        sel.close()
+
+
+def _serve() -> None:
+    """A worker process (:class:`_Worker`): attempts from stdin, results to stdout, until EOF."""
+    import sys
+
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+    while True:
+        try:
+            start, seed, sweep, until, attempt_kw = pickle.load(stdin)
+        except EOFError:
+            return
+        t = time.monotonic()
+        pairs, outcome = build_attempt(start, seed, sweep, deadline=until, **attempt_kw)
+        pickle.dump((pairs, outcome, time.monotonic() - t), stdout)
+        stdout.flush()
+
+
+if __name__ == "__main__":
+    _serve()

@@ -42,6 +42,7 @@ reversible (a legal move can always be undone), so the state graph is undirected
 from __future__ import annotations
 
 import heapq
+import os
 import random
 import time
 from typing import TYPE_CHECKING, Any, Mapping
@@ -713,8 +714,8 @@ def _search_fast(
     to :data:`_DEEP_DEPTH` moves deep on plateaus. Stage 2a, if that gets stuck too on a
     crowded rack (at least :data:`_STUCK_BUILD_DENSITY` of the holes full), without weight-map records
     and without a budget in expansions: :mod:`.build` fills a chosen final state hole by hole
-    (at most :data:`_BUILD_ATTEMPTS` attempts of :data:`_BUILD_ATTEMPT_S`, until
-    :data:`_BUILD_SHARE` of the time budget).
+    (at most :data:`_BUILD_ATTEMPTS` attempts of :data:`_BUILD_ATTEMPT_S`, :data:`_BUILD_WORKERS` at a
+    time in worker processes, until :data:`_BUILD_SHARE` of the time budget).
     Then :func:`_climb_escaping` from the stuck state with the fewest misplaced tubes (then the
     smallest shortfall), within :data:`_ESCAPE_SHARE` of the time budget.
     The escapes try dig-out macro-moves first (:func:`_escape_by_digging`).
@@ -915,7 +916,8 @@ _BUILD_DENSITY = 0.75  #: crowded racks: at least this share of their holes full
 _STUCK_BUILD_DENSITY = 0.7  #: ... build.py runs once every climb got stuck on racks at least this full (round 13) ...
 _BUILD_SHARE = 0.9  #: ... until this share of the time budget left after stage 0 (0.8 before round 13) ...
 _BUILD_ATTEMPT_S = 2.5  #: ... each attempt within this many seconds ...
-_BUILD_ATTEMPTS = 12  #: ... and at most this many attempts (three per sweep)
+_BUILD_ATTEMPTS = 12  #: ... and at most this many attempts (three per sweep) ...
+_BUILD_WORKERS = 2  #: ... this many at once, each in a worker process (round 14; at most one per core)
 
 
 _BUFFER_TRIES = 12  #: buffer.py: plans built (sweeps in turn, then the next seed); the shortest is kept
@@ -1039,7 +1041,8 @@ def _built_plan(start: TaskState, exp: _Expander, *, deadline: float) -> list[tu
 
     if deadline - time.monotonic() < 0.5:
         return None
-    pairs = plan_by_building(start, deadline=deadline, attempt_s=_BUILD_ATTEMPT_S, max_attempts=_BUILD_ATTEMPTS)
+    pairs = plan_by_building(start, deadline=deadline, attempt_s=_BUILD_ATTEMPT_S, max_attempts=_BUILD_ATTEMPTS,
+                             workers=min(_BUILD_WORKERS, os.cpu_count() or 1))
     if pairs is not None and not _valid_plan(start, exp, pairs):
         raise TubeError("building a final state (build.py) gave a plan the simple filters reject")
     return pairs
