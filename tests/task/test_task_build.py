@@ -165,3 +165,30 @@ def test_workers_past_the_deadline_are_stopped():
     assert time.monotonic() - t < 10.0  # not the attempts' 30 s: they end at the deadline (margin for a loaded machine)
     assert pairs is None or replay(start, moves_of(start, pairs)).is_solved()
     assert _workers_alive() == []
+
+
+def test_the_attempt_of_a_worker_that_dies_goes_to_another(monkeypatch):
+    import tube_planner_daemon.task.build as build
+
+    made = []
+    real_init, real_args = build._Worker.__init__, build._WORKER_ARGS
+
+    def first_one_dies(self):  # type: ignore[no-untyped-def]
+        # the first worker exits without answering; the second is a real one
+        build._WORKER_ARGS = ("-c", "import sys; sys.stdin.buffer.read(1); sys.exit(3)") if not made else real_args
+        made.append(build._WORKER_ARGS)
+        try:
+            real_init(self)
+        finally:
+            build._WORKER_ARGS = real_args
+
+    monkeypatch.setattr(build._Worker, "__init__", first_one_dies)
+    start = TaskState.from_problem(problem(RACK_40))
+    log = []
+    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, workers=2,
+                             log=lambda *entry: log.append(entry))
+    assert len(made) == 2
+    assert pairs is not None and replay(start, moves_of(start, pairs)).is_solved()
+    ks = [k for k, *_ in log]
+    assert ks[0] in (0, 1) and 0 in ks and len(set(ks)) == len(ks)  # attempt 0 ran, once, on the survivor
+    assert _workers_alive() == []

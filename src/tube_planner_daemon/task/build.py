@@ -318,27 +318,34 @@ def _in_workers(start: TaskState, *, deadline: float, attempt_s: float, max_atte
                 attempt_kw: dict) -> tuple[Pairs | None, int]:  # type: ignore[type-arg]
     """:func:`plan_by_building`'s attempts in ``workers`` worker processes: ``(plan, -1)`` when one
     reached the goal, ``(None, -1)`` when the deadline or ``max_attempts`` ended them, and
-    ``(None, k)`` when every worker failed, ``k`` the first attempt not yet tried (the caller goes
-    on in this process)."""
+    ``(None, k)`` when every worker failed, ``k`` the first attempt that did not end (the caller
+    goes on from there in this process). The attempt of a worker that fails goes to another."""
     import selectors
 
-    launched = 0
+    launched = 0  # attempts 0 .. launched - 1 were handed to a worker ...
+    retry: list[int] = []  # ... and these of them again, their worker having failed
     pool: list[_Worker] = []
     sel = selectors.DefaultSelector()
 
     def more() -> bool:
-        return time.monotonic() < deadline and (max_attempts is None or launched < max_attempts)
+        return time.monotonic() < deadline and (bool(retry) or max_attempts is None or launched < max_attempts)
 
     def launch(w: _Worker) -> None:
         nonlocal launched
-        sweep, seed = SWEEPS[launched % len(SWEEPS)], launched // len(SWEEPS)
-        w.send(start, launched, seed, sweep, min(deadline, time.monotonic() + attempt_s), attempt_kw)
-        launched += 1
+        k = retry.pop(0) if retry else launched
+        sweep, seed = SWEEPS[k % len(SWEEPS)], k // len(SWEEPS)
+        try:
+            w.send(start, k, seed, sweep, min(deadline, time.monotonic() + attempt_s), attempt_kw)
+        except OSError:
+            retry.insert(0, k)
+            raise
+        if k == launched:
+            launched += 1
 
     def drop(w: _Worker) -> None:
-        nonlocal launched
         if w.job is not None:
-            launched = min(launched, w.job[0])  # its attempt is tried again, in this process
+            retry.append(w.job[0])  # its attempt is tried again, by another worker or in this process
+            retry.sort()
         sel.unregister(w.proc.stdout)
         pool.remove(w)
         w.stop()
@@ -381,7 +388,7 @@ def _in_workers(start: TaskState, *, deadline: float, attempt_s: float, max_atte
                     except OSError:
                         drop(w)
         if not pool and more():
-            return None, launched  # every worker failed: the rest in this process
+            return None, min(retry + [launched])  # every worker failed: the rest in this process
         return None, -1
     finally:
         for w in pool:
