@@ -31,34 +31,39 @@ from tube_planner_daemon.task.beam import beam_plan, warm_up  # noqa: E402
 from tube_planner_daemon.task.state import TaskMove, is_legal  # noqa: E402
 
 
+def replay(state: TaskState, pairs: list[tuple[int, int]]) -> list[TaskMove]:
+    """The moves of ``pairs`` (padded indices), each checked against the package's filters; the
+    goal must be reached (AssertionError otherwise)."""
+    lay, moves = state.layout, []
+    for s, d in pairs:
+        ch = state.tube_at(lay.holes[s])
+        move = TaskMove(ch or ".", lay.holes[s], lay.holes[d])
+        if ch is None or not is_legal(state, move):
+            raise AssertionError(f"illegal move {move}")
+        state = state.apply(move)
+        moves.append(move)
+    if not state.is_solved():
+        raise AssertionError("the plan does not reach the goal")
+    return moves
+
+
 def replay_ok(problem, pairs) -> bool:
     """Every move legal under the package's filters, and the goal reached."""
-    st = TaskState.from_problem(problem)
-    for s, d in pairs:
-        src, dst = st.layout.holes[s], st.layout.holes[d]
-        ch = st.tube_at(src)
-        if ch is None:
-            return False
-        m = TaskMove(ch, src, dst)
-        if not is_legal(st, m):
-            return False
-        st = st.apply(m)
-    return st.is_solved()
+    try:
+        replay(TaskState.from_problem(problem), pairs)
+    except AssertionError:
+        return False
+    return True
 
 
 def save(folder: str, size: int, i: int, problem, pairs, how: str) -> None:
     """Write a replayed plan as ``folder/instance<i>.json`` (the format of tests/task/data/plans_40)."""
-    st = TaskState.from_problem(problem)
-    moves = []
-    for s, d in pairs:
-        m = TaskMove(st.tube_at(st.layout.holes[s]), st.layout.holes[s], st.layout.holes[d])
-        moves.append(m.to_dict())
-        st = st.apply(m)
+    moves = replay(TaskState.from_problem(problem), pairs)
     rack = problem.racks[0]
     path = os.path.join(folder, f"instance{i}.json")
     with open(path, "w") as f:
         json.dump({"instance": i, "tubes": size, "found_by": how, "state": list(rack.state), "goal": list(rack.goal),
-                   "moves": moves}, f)
+                   "moves": [m.to_dict() for m in moves]}, f)
     print(f"  saved {path} ({len(moves)} moves)", flush=True)
 
 

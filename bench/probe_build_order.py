@@ -27,26 +27,13 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from probe_beam import replay  # noqa: E402
 from task_planner import single_racks  # noqa: E402
 
 from tube_planner_daemon.task import WeightMap  # noqa: E402
 from tube_planner_daemon.task.build import SWEEPS, build_attempt  # noqa: E402
 from tube_planner_daemon.task.search import _Expander, _shorten  # noqa: E402
-from tube_planner_daemon.task.state import TaskMove, TaskState, is_legal  # noqa: E402
-
-
-def replay(state: TaskState, pairs: list[tuple[int, int]]) -> list[TaskMove]:
-    """The moves of ``pairs``, each checked against the filters; the goal must be reached."""
-    lay, moves = state.layout, []
-    for s, d in pairs:
-        move = TaskMove(chr(state.cells[s]), lay.holes[s], lay.holes[d])  # type: ignore[arg-type]
-        if not is_legal(state, move):
-            raise AssertionError(f"illegal move {move}")
-        state = state.apply(move)
-        moves.append(move)
-    if not state.is_solved():
-        raise AssertionError("the plan does not reach the goal")
-    return moves
+from tube_planner_daemon.task.state import TaskState  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

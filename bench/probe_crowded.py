@@ -43,6 +43,7 @@ def round12() -> None:
     search._BUILD_SHARE = 0.8
     search._STUCK_BUILD_DENSITY = search._BUILD_DENSITY
     search._FOCUSED_SHARE_CROWDED = search._FOCUSED_SHARE
+    search._BUILD_WORKERS = 1  # the patched attempts run in this process only (workers import build.py afresh)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -138,7 +138,8 @@ def test_attempts_in_worker_processes_plan_the_crowded_rack_and_stop_the_workers
     assert replay(start, moves_of(start, pairs)).is_solved()
     # each attempt ran once, with its sweep and seed; the last to end solved it
     ks = [k for k, *_ in log]
-    assert len(set(ks)) == len(ks) and set(ks) <= set(range(max(ks) + 2))
+    # handed out in order: only the attempt still running when another solved is missing
+    assert len(set(ks)) == len(ks) and len(set(range(max(ks) + 1)) - set(ks)) <= 1
     assert all((sweep, seed) == (SWEEPS[k % 4], k // 4) for k, sweep, seed, *_ in log)
     assert log[-1][4] == "solved" and all(entry[4] != "solved" for entry in log[:-1])
     assert _workers_alive() == []
