@@ -13,7 +13,7 @@ from tests.task.test_task_sat import moves_of
 from tests.task.test_task_search import bfs_optimum, problem, replay, small_problems
 from tube_common.errors import StateError
 from tube_planner_daemon.task import TaskState, plan_task
-from tube_planner_daemon.task.beam import acc, beam_plan, beam_supported, masks
+from tube_planner_daemon.task.beam import acc, beam_plan, beam_search, beam_supported, masks
 from tube_planner_daemon.task.search import _beam_wanted
 from tube_planner_daemon.task.state import accessible_mask
 
@@ -48,6 +48,25 @@ def test_beam_plans_are_legal_reach_the_goal_and_exist_only_where_bfs_finds_one(
     assert optimum is not None, "a plan for an unreachable goal"
     assert replay(start, moves_of(start, pairs)).is_solved()
     assert len(pairs) >= optimum
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(p=small_problems(max_rows=3, max_cols=4), width=st.sampled_from([1, 2]), keep=st.sampled_from([1, 3]))
+def test_without_a_plan_the_beam_gives_legal_moves_to_its_nearest_states(p, width, keep):
+    start = TaskState.from_problem(p)
+    found = beam_search(start, width=width, timeout_s=5.0, keep=keep)
+    assert found.plan == beam_plan(start, width=width, timeout_s=5.0)  # the same search
+    if found.plan is not None:
+        assert found.near == () and found.near_misplaced is None
+        return
+    assert len(found.near) <= keep
+    if not found.near:
+        # no state beyond the start: the start has no move at all
+        assert found.near_misplaced is None and not replay(start, ()).legal_moves()
+        return
+    for moves in found.near:
+        assert moves, "a nearest state is a state after at least one move"
+        assert replay(start, moves_of(start, moves)).misplaced() == found.near_misplaced > 0
 
 
 def test_a_wide_beam_finds_the_shortest_plan_of_a_small_rack():

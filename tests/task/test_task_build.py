@@ -15,6 +15,7 @@ from tests.task.test_task_search import problem, replay, small_problems
 from tube_planner_daemon.task import TaskState, TaskStatus, accessible_mask, plan_task
 from tube_planner_daemon.task.build import (SWEEPS, build_attempt, build_order, final_occupancy, plan_by_building,
                                             sweep_key)
+from tube_common.plan import HoleRef
 from tube_planner_daemon.task.state import _bits
 
 # bench/task_planner.py, seed 3, 40 tubes, instance 5 (alternating columns, 4 types, 39 tubes):
@@ -193,3 +194,60 @@ def test_the_attempt_of_a_worker_that_dies_goes_to_another(monkeypatch):
     ks = [k for k, *_ in log]
     assert ks[0] in (0, 1) and 0 in ks and len(set(ks)) == len(ks)  # attempt 0 ran, once, on the survivor
     assert _workers_alive() == []
+
+
+def test_attempts_from_origins_take_every_third_turn_and_keep_their_moves():
+    """Round 15: attempts 0, 3, 6, ... build from the origins in turn, the others from the start,
+    each state with its own sweeps and seeds; a plan from an origin begins with its moves."""
+    from tube_planner_daemon.task.build import _Jobs
+
+    start = TaskState.from_problem(problem(("main", "1./..", "../.1")))
+    lay = start.layout
+    a, b = lay.index(HoleRef("main", 0, 0)), lay.index(HoleRef("main", 0, 1))
+    jobs = _Jobs(start, [[(a, b)], []])
+    origin_state = jobs.bases[0]
+    assert origin_state.cells[b] == ord("1") and origin_state.cells[a] == ord(".")
+    got = [(jobs.spec(k)[0] is start, *jobs.spec(k)[1:]) for k in range(10)]
+    assert got == [
+        (False, "down", 0), (True, "down", 0), (True, "up", 0),   # origin 0, start, start
+        (False, "down", 0), (True, "right", 0), (True, "left", 0),  # origin 1 (no moves: the start's cells)
+        (False, "up", 0), (True, "down", 1), (True, "up", 1),  # origin 0 again, its second sweep
+        (False, "up", 0),
+    ]
+    assert jobs.spec(3)[0].cells == start.cells
+    assert jobs.plan(0, [(b, a)]) == [(a, b), (b, a)] and jobs.plan(1, [(b, a)]) == [(b, a)]
+    assert jobs.plan(3, [(b, a)]) == [(b, a)]
+    # without origins the schedule is the start's alone
+    plain = _Jobs(start, [])
+    assert [plain.spec(k)[1:] for k in range(5)] == [(SWEEPS[k % 4], k // 4) for k in range(5)]
+    # origins added later take the next attempts not yet decided, every third from then on
+    late = _Jobs(start)
+    assert [late.spec(k)[0] is start for k in range(2)] == [True, True]
+    late.add_origins([[(a, b)]])
+    assert [late.spec(k)[0] is start for k in range(2, 8)] == [False, False, True, True, False, True]
+
+
+def test_building_from_the_beams_nearest_state_plans_the_rack_the_beam_cannot_finish():
+    """The benchmark's 40-tube rack 2: the beam at width 2000 ends with one tube misplaced and
+    no plan (it cannot finish: 400 layers, docs/task_planner.md round 14); building from its
+    nearest state reaches the goal (round 15), and the plan starts with the beam's moves."""
+    from tests.task.bench_racks import single_racks
+    from tube_planner_daemon.task.beam import beam_search, warm_up
+    from tube_planner_daemon.task.state import replay_cells
+
+    warm_up()
+    start = TaskState.from_problem(single_racks(40)[2])
+    found = beam_search(start, width=2000, timeout_s=60.0, keep=2, stall=15)
+    assert found.plan is None and found.near and found.near_misplaced is not None
+    for moves in found.near:
+        near = replay(start, moves_of(start, moves))  # legal, and as near as the beam says
+        assert near.misplaced() == found.near_misplaced
+    log = []
+    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, origins=found.near,
+                             log=lambda *entry: log.append(entry))
+    assert pairs is not None and replay(start, moves_of(start, pairs)).is_solved()
+    solved_by = log[-1][0]
+    assert log[-1][4] == "solved" and solved_by % 3 == 0  # an attempt from an origin ...
+    origin = found.near[(solved_by // 3) % len(found.near)]
+    assert pairs[: len(origin)] == origin  # ... whose plan begins with the beam's moves
+    assert replay_cells(start, origin)[-1] != start.cells

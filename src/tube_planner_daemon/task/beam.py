@@ -12,13 +12,19 @@ neither, plus the same level of each type's best empty goal hole), ties at rando
 first child with every tube admitted ends the search, so the plan has as many moves as layers.
 
 It is incomplete (a spent budget or an empty layer proves nothing) and gives no optimality; the
-fast mode uses its plan as the one the other stages must beat. About 0.5 µs per child; the
+fast mode uses its plan as the one the other stages must beat. When it finds no plan,
+:func:`beam_search` also returns the moves to its *nearest* states (the fewest tubes misplaced,
+then the best guide, then the shallowest), and may stop once the fewest misplaced has not fallen
+for ``stall`` layers: on crowded racks :mod:`.build` starts from them (round 15: on the 40-tube
+benchmark rack 2 the beam ends with one tube misplaced that it cannot finish, and building from
+there reaches the goal in under a second). About 0.5 µs per child; the
 first call in a process loads the compiled code from numba's cache (or compiles it, 5 s).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from numba import int64, njit, uint64
@@ -26,7 +32,7 @@ from numba import int64, njit, uint64
 from tube_common.errors import StateError
 from tube_planner_daemon.task.state import TaskState
 
-__all__ = ["beam_supported", "beam_plan", "warm_up"]
+__all__ = ["BeamOutcome", "beam_plan", "beam_search", "beam_supported", "warm_up"]
 
 DIRS = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]  # U D L R UL UR DL DR
 
@@ -244,25 +250,62 @@ def beam_supported(start: TaskState) -> bool:
     return len(start.layout.names) == 1 and start.layout.shapes[0][0] * start.layout.shapes[0][1] <= 64
 
 
+Pairs = list[tuple[int, int]]
+
+
+@dataclass(frozen=True)
+class BeamOutcome:
+    """What :func:`beam_search` found: ``plan`` (padded ``(source, destination)`` pairs) or None,
+    and without a plan the moves from the start to its nearest states, best first (``near``),
+    with the number of tubes each leaves misplaced (``near_misplaced``)."""
+
+    plan: Pairs | None
+    near: tuple[Pairs, ...] = ()
+    near_misplaced: int | None = None
+
+
 def beam_plan(start: TaskState, *, width: int, timeout_s: float, seed: int = 0,
-              max_depth: int = 400) -> list[tuple[int, int]] | None:
+              max_depth: int = 400) -> Pairs | None:
     """A plan from ``start`` as padded ``(source, destination)`` pairs, or None (budget spent,
     ``max_depth`` layers, or no child left). ``start`` must pass :func:`beam_supported`."""
+    return beam_search(start, width=width, timeout_s=timeout_s, seed=seed, max_depth=max_depth).plan
+
+
+def beam_search(start: TaskState, *, width: int, timeout_s: float, seed: int = 0, max_depth: int = 400,
+                keep: int = 0, stall: int | None = None) -> BeamOutcome:
+    """:func:`beam_plan` that also keeps, when it finds no plan, the moves to its ``keep``
+    nearest states (see the module docstring), and stops once the fewest misplaced tubes of a
+    layer has not fallen for ``stall`` layers (None: never)."""
     lay = start.layout
     if not beam_supported(start):
         raise StateError("beam_plan: one rack of at most 64 holes only")
     if start.is_solved():
-        return []
+        return BeamOutcome([])
     rows = start.to_rows()[lay.names[0]]
-    plan = _search(rows, lay.goals[0], width, max_depth, seed, timeout_s)
-    if plan is None:
-        return None
+    plan, near, near_m = _search(rows, lay.goals[0], width, max_depth, seed, timeout_s, keep=keep, stall=stall)
     base, stride = lay.bases[0], lay.stride
     pad = lambda rc: base + (rc[0] + 1) * stride + rc[1] + 1  # noqa: E731
-    return [(pad(s), pad(d)) for s, d in plan]
+    padded = lambda moves: [(pad(s), pad(d)) for s, d in moves]  # noqa: E731
+    if plan is not None:
+        return BeamOutcome(padded(plan))
+    return BeamOutcome(None, tuple(padded(m) for m in near), near_m)
 
 
-def _search(rows, goal, W, max_depth, seed, timeout_s):
+def _moves_to(layers: list, j: int, mv: np.ndarray, par: np.ndarray, C: int) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """The moves to child ``j`` of the layer after ``layers`` (each layer: the kept states'
+    parents and moves), as ((row, col), (row, col)) pairs."""
+    moves = [(int(mv[j, 0]), int(mv[j, 1]))]
+    p = int(par[j])
+    for lpar, lmv in reversed(layers):
+        moves.append((int(lmv[p, 0]), int(lmv[p, 1])))
+        p = int(lpar[p])
+    moves.reverse()
+    return [((s // C, s % C), (d // C, d % C)) for s, d in moves]
+
+
+def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None):
+    """``(plan or None, moves to the nearest states, their misplaced count)``, moves as
+    ((row, col), (row, col)) pairs."""
     R, C = len(rows), len(rows[0])
     ALL, valid, out, ks = masks(R, C)
     types = sorted({ch for row in rows for ch in row if ch != "."})
@@ -285,25 +328,30 @@ def _search(rows, goal, W, max_depth, seed, timeout_s):
     layer_table = np.zeros(1 << (int(np.ceil(np.log2(cap))) + 1), np.uint64)
     insert_all(table, T0[None, :].copy())
     beam = T0[None, :].copy()
-    layers = []
+    layers: list = []
+    nearest: list = []  # (score, depth, index, moves, parents) of the states with the fewest misplaced so far
+    fewest, fewest_at = 1 << 30, 0
     for depth in range(max_depth):
         ch, par, mv, score, mis = expand(beam, beam.shape[0], A, ALL, valid, out, ks, table, layer_table, cap)
         if ch.shape[0] == 0:
-            return None
+            break
         done = np.nonzero(mis == 0)[0]
         if done.size:
-            j = int(done[0])
-            moves = [(int(mv[j, 0]), int(mv[j, 1]))]
-            p = int(par[j])
-            for lpar, lmv in reversed(layers):
-                moves.append((int(lmv[p, 0]), int(lmv[p, 1])))
-                p = int(lpar[p])
-            moves.reverse()
-            return [((s // C, s % C), (d // C, d % C)) for s, d in moves]
+            return _moves_to(layers, int(done[0]), mv, par, C), [], None
+        m = int(mis.min())
+        if m < fewest:
+            fewest, fewest_at, nearest = m, depth, []
+        if keep and m == fewest:
+            at = np.nonzero(mis == m)[0]
+            for j in at[np.argsort(score[at], kind="stable")][:keep]:
+                nearest.append((int(score[j]), depth, int(j), mv, par))  # the moves are made at the end
+            nearest.sort(key=lambda e: (e[0], e[1]))
+            del nearest[keep:]
         sel = select(score, W, seed * 1000003 + depth)
         beam = ch[sel]
         insert_all(table, beam)
         layers.append((par[sel], mv[sel]))
-        if time.monotonic() > deadline:
-            return None
-    return None
+        if time.monotonic() > deadline or (stall is not None and depth - fewest_at > stall):
+            break
+    # a state kept from layer ``depth`` has its parent among the states kept from the layer before
+    return None, [_moves_to(layers[:d], j, mv, par, C) for _, d, j, mv, par in nearest], (fewest if nearest else None)

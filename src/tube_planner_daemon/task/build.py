@@ -30,7 +30,9 @@ This module chooses the end first and fills it in an order known to work:
 4. :func:`plan_by_building`: attempts over the four sweeps, then the next seed, each within
    its own time, until one reaches the goal, the deadline passes or a number of attempts failed;
    optionally several at once in worker processes (round 14: on 2 cores the 40-tube benchmark
-   racks 4, 5 and 10 are built 1-3 s sooner).
+   racks 4, 5 and 10 are built 1-3 s sooner), and optionally from other states as well
+   (*origins*: moves from the start, e.g. to the compiled beam's nearest states; round 15: every
+   third attempt, and the plan begins with the origin's moves).
 
 It is incomplete (a failed attempt proves nothing) and its plans are long (on the 40-tube
 benchmark racks 4-6x the misplaced count before the caller removes detours), so the fast
@@ -44,13 +46,15 @@ import os
 import pathlib
 import pickle
 import random
+import selectors
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 from tube_planner_daemon.task.fill import unfillable_mask
-from tube_planner_daemon.task.state import RackLayout, TaskState, _bits, accessible_mask, occupancy_and_right
+from tube_planner_daemon.task.state import (RackLayout, TaskState, _bits, accessible_mask, occupancy_and_right,
+                                            replay_cells)
 
-__all__ = ["NO_FINAL", "SWEEPS", "build_attempt", "build_order", "final_occupancy", "final_with_order",
+__all__ = ["NO_FINAL", "SWEEPS", "BuildPool", "build_attempt", "build_order", "final_occupancy", "final_with_order",
            "plan_by_building", "sweep_key"]
 
 _EMPTY_B = ord(".")
@@ -248,33 +252,92 @@ def _endgame(start: TaskState, cells: bytearray, pairs: Pairs, why: str, deadlin
 
 def plan_by_building(start: TaskState, *, deadline: float, attempt_s: float, max_attempts: int | None = None,
                      log: Callable[[int, str, int, Pairs, str, float], None] | None = None,
-                     workers: int = 1, **attempt_kw) -> Pairs | None:
+                     workers: int = 1, origins: Sequence[Pairs] = (), **attempt_kw) -> Pairs | None:
     """Attempts (:func:`build_attempt`, with ``attempt_kw``) over :data:`SWEEPS` in turn, then
     the next seed, each within ``attempt_s``, until one reaches the goal (its moves), ``deadline``
     passes or ``max_attempts`` failed (None). ``log(k, sweep, seed, moves, outcome, seconds)`` is
     called after each attempt, in the order the attempts end.
 
     ``workers`` > 1 (round 14): that many attempts at once, each in a worker process of its own
-    (:class:`_Worker`, started for this call and stopped before it returns), so that with as many
-    free cores the attempts take about ``1 / workers`` of the time; the first attempt to reach the
-    goal wins and the others are stopped. A worker that cannot start or dies is dropped, and the
-    attempts go on in this process."""
-    k = 0
+    (:class:`BuildPool`, started for this call and stopped before it returns), so that with as
+    many free cores the attempts take about ``1 / workers`` of the time; the first attempt to reach
+    the goal wins and the others are stopped. A worker that cannot start or dies is dropped, and
+    the attempts go on in this process.
+
+    ``origins`` (round 15): moves from ``start`` (legal, not checked here) to other states to build
+    from. Every third attempt, from the first on, is from them, one origin after another (each
+    origin's attempts take the sweeps and seeds as the start's do), the others from ``start``; an
+    attempt from an origin that reaches the goal returns the origin's moves followed by its own."""
+    jobs = _Jobs(start, origins)
     if workers > 1:
-        found, k = _in_workers(start, deadline=deadline, attempt_s=attempt_s, max_attempts=max_attempts, log=log,
-                               workers=workers, attempt_kw=attempt_kw)
-        if found is not None or k < 0:
-            return found
+        pool = BuildPool(start, deadline=deadline, attempt_s=attempt_s, max_attempts=max_attempts, log=log,
+                         workers=workers, jobs=jobs, **attempt_kw)
+        try:
+            pool.run()
+        finally:
+            pool.close()
+        if pool.plan is not None or pool.resume_at is None:
+            return pool.plan
+        return _in_process(jobs, pool.resume_at, deadline=deadline, attempt_s=attempt_s, max_attempts=max_attempts,
+                           log=log, attempt_kw=attempt_kw)
+    return _in_process(jobs, 0, deadline=deadline, attempt_s=attempt_s, max_attempts=max_attempts, log=log,
+                       attempt_kw=attempt_kw)
+
+
+def _in_process(jobs: _Jobs, k: int, *, deadline: float, attempt_s: float, max_attempts: int | None,
+                log: Callable[[int, str, int, Pairs, str, float], None] | None,
+                attempt_kw: dict) -> Pairs | None:  # type: ignore[type-arg]
+    """Attempts ``k``, ``k + 1``, ... of ``jobs`` one after another in this process."""
     while time.monotonic() < deadline and (max_attempts is None or k < max_attempts):
-        sweep, seed = SWEEPS[k % len(SWEEPS)], k // len(SWEEPS)
+        base, sweep, seed = jobs.spec(k)
         t = time.monotonic()
-        pairs, outcome = build_attempt(start, seed, sweep, deadline=min(deadline, t + attempt_s), **attempt_kw)
+        pairs, outcome = build_attempt(base, seed, sweep, deadline=min(deadline, t + attempt_s), **attempt_kw)
         if log is not None:
             log(k, sweep, seed, pairs, outcome, time.monotonic() - t)
         if outcome == "solved":
-            return pairs
+            return jobs.plan(k, pairs)
         k += 1
     return None
+
+
+class _Jobs:
+    """The attempts of :func:`plan_by_building`: attempt ``k`` as ``(state to build from, sweep,
+    seed)``, decided when it is first asked for (origins may be added meanwhile), and the whole
+    plan of a solved attempt."""
+
+    def __init__(self, start: TaskState, origins: Sequence[Pairs] = ()) -> None:
+        self.start = start
+        self.prefixes: list[Pairs] = []
+        self.bases: list[TaskState] = []
+        self._specs: list[tuple[int, int]] = []  # per attempt: (origin, or -1 for the start; its own number)
+        self._own: dict[int, int] = {}  # attempts made so far per origin (-1: the start)
+        self._from_origins = 0
+        self.add_origins(origins)
+
+    def add_origins(self, origins: Sequence[Pairs]) -> None:
+        """More states to build from, as moves from the start; the attempts not yet asked for
+        take them in turn."""
+        for moves in origins:
+            self.prefixes.append(list(moves))
+            self.bases.append(TaskState(self.start.layout, replay_cells(self.start, moves)[-1]))
+
+    def spec(self, k: int) -> tuple[TaskState, str, int]:
+        while len(self._specs) <= k:
+            n = len(self._specs)
+            origin = -1
+            if self.bases and 3 * self._from_origins <= n:  # every third attempt from the origins
+                origin = self._from_origins % len(self.bases)
+                self._from_origins += 1
+            own = self._own.get(origin, 0)
+            self._own[origin] = own + 1
+            self._specs.append((origin, own))
+        origin, own = self._specs[k]
+        return (self.start if origin < 0 else self.bases[origin]), SWEEPS[own % len(SWEEPS)], own // len(SWEEPS)
+
+    def plan(self, k: int, pairs: Pairs) -> Pairs:
+        """The whole plan from the start of attempt ``k``'s moves ``pairs``."""
+        origin = self._specs[k][0]
+        return pairs if origin < 0 else self.prefixes[origin] + pairs
 
 
 class _Worker:
@@ -313,87 +376,133 @@ class _Worker:
                 pipe.close()
 
 
-def _in_workers(start: TaskState, *, deadline: float, attempt_s: float, max_attempts: int | None,
-                log: Callable[[int, str, int, Pairs, str, float], None] | None, workers: int,
-                attempt_kw: dict) -> tuple[Pairs | None, int]:  # type: ignore[type-arg]
-    """:func:`plan_by_building`'s attempts in ``workers`` worker processes: ``(plan, -1)`` when one
-    reached the goal, ``(None, -1)`` when the deadline or ``max_attempts`` ended them, and
-    ``(None, k)`` when every worker failed, ``k`` the first attempt that did not end (the caller
-    goes on from there in this process). The attempt of a worker that fails goes to another."""
-    import selectors
+class BuildPool:
+    """:func:`plan_by_building`'s attempts in worker processes (:class:`_Worker`), driven from this
+    process without blocking it (round 15): :meth:`poll` takes in what the workers finished and
+    hands them the next attempts, so the fast mode can start the attempts from the start while
+    it runs the beam search, add the beam's nearest states as origins (:meth:`add_origins`), and
+    wait for the rest later (:meth:`run`). :meth:`close` stops every worker: callers use
+    ``try``/``finally``.
 
-    launched = 0  # attempts 0 .. launched - 1 were handed to a worker ...
-    retry: list[int] = []  # ... and these of them again, their worker having failed
-    pool: list[_Worker] = []
-    sel = selectors.DefaultSelector()
+    After :meth:`run` (or once :attr:`finished`): :attr:`plan` is the first plan found, or None;
+    :attr:`resume_at` is None, or the first attempt not ended when every worker failed (the caller
+    goes on from there in its own process). The attempt of a worker that fails goes to another."""
 
-    def more() -> bool:
-        return time.monotonic() < deadline and (bool(retry) or max_attempts is None or launched < max_attempts)
+    def __init__(self, start: TaskState, *, deadline: float, attempt_s: float, max_attempts: int | None = None,
+                 log: Callable[[int, str, int, Pairs, str, float], None] | None = None, workers: int = 1,
+                 jobs: _Jobs | None = None, **attempt_kw) -> None:
+        self.jobs = jobs if jobs is not None else _Jobs(start)
+        self.deadline, self.attempt_s, self.max_attempts = deadline, attempt_s, max_attempts
+        self.log, self.attempt_kw = log, attempt_kw
+        self.plan: Pairs | None = None
+        self.resume_at: int | None = None
+        self.finished = False
+        self._launched = 0  # attempts 0 .. launched - 1 were handed to a worker ...
+        self._retry: list[int] = []  # ... and these of them again, their worker having failed
+        self._pool: list[_Worker] = []
+        self._sel = selectors.DefaultSelector()
+        self.grow(workers)
 
-    def launch(w: _Worker) -> None:
-        nonlocal launched
-        k = retry.pop(0) if retry else launched
-        sweep, seed = SWEEPS[k % len(SWEEPS)], k // len(SWEEPS)
-        try:
-            w.send(start, k, seed, sweep, min(deadline, time.monotonic() + attempt_s), attempt_kw)
-        except OSError:
-            retry.insert(0, k)
-            raise
-        if k == launched:
-            launched += 1
+    def add_origins(self, origins: Sequence[Pairs]) -> None:
+        """Origins for the attempts not yet handed out (see :func:`plan_by_building`)."""
+        self.jobs.add_origins(origins)
 
-    def drop(w: _Worker) -> None:
-        if w.job is not None:
-            retry.append(w.job[0])  # its attempt is tried again, by another worker or in this process
-            retry.sort()
-        sel.unregister(w.proc.stdout)
-        pool.remove(w)
-        w.stop()
-
-    try:
-        for _ in range(workers):
-            if not more():
-                break
+    def grow(self, workers: int) -> None:
+        """Start workers until there are ``workers``, each with an attempt."""
+        while not self.finished and len(self._pool) < workers and self._more():
             try:
                 w = _Worker()
             except OSError:
                 break
-            pool.append(w)
-            sel.register(w.proc.stdout, selectors.EVENT_READ, w)  # type: ignore[arg-type]
+            self._pool.append(w)
+            self._sel.register(w.proc.stdout, selectors.EVENT_READ, w)  # type: ignore[arg-type]
             try:
-                launch(w)
+                self._launch(w)
             except OSError:
-                drop(w)
-        while any(w.job is not None for w in pool):
-            ready = sel.select(timeout=max(0.0, deadline - time.monotonic()) + 1.0)
-            if not ready:
-                return None, -1  # an attempt overran the deadline by a second: give up on it
-            for key, _ in ready:
-                w = key.data
-                job = w.job
-                try:
-                    pairs, outcome, seconds = w.receive()
-                except (EOFError, OSError, pickle.UnpicklingError):
-                    w.job = job
-                    drop(w)
-                    continue
-                assert job is not None
-                if log is not None:
-                    log(job[0], job[1], job[2], pairs, outcome, seconds)
-                if outcome == "solved":
-                    return pairs, -1
-                if more():
-                    try:
-                        launch(w)
-                    except OSError:
-                        drop(w)
-        if not pool and more():
-            return None, min(retry + [launched])  # every worker failed: the rest in this process
-        return None, -1
-    finally:
-        for w in pool:
+                self._drop(w)
+        self._settle()
+
+    def poll(self) -> bool:
+        """Take in what has ended, without waiting; True once finished."""
+        if not self.finished:
+            self._step(0.0)
+        return self.finished
+
+    def run(self) -> None:
+        """Wait until a plan is found, the attempts are over, or the deadline has passed."""
+        while not self.finished:
+            if not self._step(max(0.0, self.deadline - time.monotonic()) + 1.0):
+                self.finished = True  # an attempt overran the deadline by a second: give up on it
+
+    def close(self) -> None:
+        """Stop every worker (idempotent)."""
+        self.finished = True
+        for w in self._pool:
             w.stop()
-        sel.close()
+        self._pool.clear()
+        self._sel.close()
+
+    def _more(self) -> bool:
+        return time.monotonic() < self.deadline and (
+            bool(self._retry) or self.max_attempts is None or self._launched < self.max_attempts)
+
+    def _launch(self, w: _Worker) -> None:
+        k = self._retry.pop(0) if self._retry else self._launched
+        base, sweep, seed = self.jobs.spec(k)
+        try:
+            w.send(base, k, seed, sweep, min(self.deadline, time.monotonic() + self.attempt_s), self.attempt_kw)
+        except OSError:
+            self._retry.insert(0, k)
+            raise
+        if k == self._launched:
+            self._launched += 1
+
+    def _drop(self, w: _Worker) -> None:
+        if w.job is not None:
+            self._retry.append(w.job[0])  # its attempt is tried again, by another worker or in this process
+            self._retry.sort()
+        self._sel.unregister(w.proc.stdout)
+        self._pool.remove(w)
+        w.stop()
+
+    def _settle(self) -> None:
+        """Finished when nothing runs: with the attempts over, or every worker failed."""
+        if self.finished or any(w.job is not None for w in self._pool):
+            return
+        self.finished = True
+        if not self._pool and self._more():
+            self.resume_at = min(self._retry + [self._launched])  # every worker failed: the rest in this process
+
+    def _step(self, timeout: float) -> bool:
+        """One round: wait up to ``timeout`` for workers that finished, hand out the next
+        attempts; False if nothing ended within ``timeout`` while attempts run."""
+        if not any(w.job is not None for w in self._pool):
+            self._settle()
+            return True
+        ready = self._sel.select(timeout=timeout)
+        for key, _ in ready:
+            w = key.data
+            job = w.job
+            try:
+                pairs, outcome, seconds = w.receive()
+            except (EOFError, OSError, pickle.UnpicklingError):
+                w.job = job
+                self._drop(w)
+                continue
+            assert job is not None
+            if self.log is not None:
+                self.log(job[0], job[1], job[2], pairs, outcome, seconds)
+            if outcome == "solved":
+                self.plan = self.jobs.plan(job[0], pairs)
+                self.finished = True
+                return True
+            if self._more():
+                try:
+                    self._launch(w)
+                except OSError:
+                    self._drop(w)
+        self._settle()
+        return bool(ready) or timeout == 0.0
 
 
 def _serve() -> None:

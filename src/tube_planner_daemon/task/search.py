@@ -45,7 +45,7 @@ import heapq
 import os
 import random
 import time
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 from tube_common.errors import ProblemFormatError, TubeError
 from tube_common.problem import Problem, RackProblem
@@ -780,10 +780,13 @@ def _search_fast(
     if buffered is not None and (have is None or len(buffered) < len(have)):
         have = buffered  # the plan through the buffer rack (buffer.py, above), for the stages below to beat
     beam = free and _beam_wanted(start)
+    near: list[list[tuple[int, int]]] = []  # moves to the beam's nearest states, for stage 2a (round 15)
     if beam and (have is None or len(have) > bound):
         # a crowded single rack (beam.py): the compiled beam's plan, for the stages below to beat
-        runs = _BEAM_RUNS_CROWDED if _crowded(start) else _BEAM_RUNS
-        beamed = _beam_first(start, exp, bound, runs, deadline=t0 + _BEAM_SHARE * timeout_s, timeout_s=timeout_s)
+        crowded = _crowded(start)
+        beamed = _beam_first(start, exp, bound, _BEAM_RUNS_CROWDED if crowded else _BEAM_RUNS,
+                             deadline=t0 + _BEAM_SHARE * timeout_s, timeout_s=timeout_s, near=near,
+                             stall=_BEAM_STALL_CROWDED if crowded else None)
         if beamed is not None and (have is None or len(beamed) < len(have)):
             have = beamed
     if have is not None and len(have) <= bound:
@@ -837,7 +840,7 @@ def _search_fast(
         exp.fill_weight = _UNFILLABLE if exp.use_wm else 0
     if best is None and stuck and free and _crowded(start, _STUCK_BUILD_DENSITY):
         # a crowded rack (build.py): fill a chosen final state hole by hole, within a share of the time
-        best = _built_plan(start, exp, deadline=t1 + _BUILD_SHARE * left_s)
+        best = _built_plan(start, exp, deadline=t1 + _BUILD_SHARE * left_s, origins=near)
         if best is None and beam:
             best = _beam_first(start, exp, bound, _BEAM_RUNS_LATE, deadline=t1 + _BEAM_LATE_SHARE * left_s,
                                timeout_s=timeout_s)
@@ -993,7 +996,10 @@ def _buffer_hint(start: TaskState, may: bool = False) -> str:
 
 _BEAM_DENSITY = (0.7, 0.9)  #: beam.py runs on single racks with at least / less than these shares of their holes full ...
 _BEAM_RUNS = ((500, 0.2), (2000, 0.25))  #: ... with these widths in turn, each for at most this share of the time budget ...
-_BEAM_RUNS_CROWDED = ((1000, 0.12),)  #: ... from _BUILD_DENSITY full on, this first (the build stage needs the time) ...
+_BEAM_RUNS_CROWDED = ((2000, 0.25),)  #: ... from _BUILD_DENSITY full on, this first (1000 and 0.12 before round 15) ...
+_BEAM_STALL_CROWDED = 15  #: ... stopped once its fewest misplaced has not fallen for this many layers, ...
+_BEAM_NEAR = 2  #: ... and its nearest states kept for stage 2a to build from (build.py origins, round 15) ...
+_BEAM_NEAR_MISPLACED = 4  #: ... if they leave at most this many tubes misplaced
 _BEAM_RUNS_LATE = ((2000, 0.25),)  #: ... and this after the build stage, until _BEAM_LATE_SHARE of the time left after stage 0 ...
 _BEAM_LATE_SHARE = 0.95
 _BEAM_AGAIN = 1.2  #: ... the next only while the best plan is above this many times the admissible bound ...
@@ -1009,17 +1015,25 @@ def _beam_wanted(start: TaskState) -> bool:
 
 
 def _beam_first(start: TaskState, exp: _Expander, bound: int, runs: tuple[tuple[int, float], ...], *,
-                deadline: float, timeout_s: float) -> list[tuple[int, int]] | None:
+                deadline: float, timeout_s: float, near: list[list[tuple[int, int]]] | None = None,
+                stall: int | None = None) -> list[tuple[int, int]] | None:
     """The shortest plan of the compiled beam searches (beam.py), ``runs`` of (width, share of
-    ``timeout_s``) in turn until ``deadline``; each plan replayed, its detours removed."""
-    from tube_planner_daemon.task.beam import beam_plan
+    ``timeout_s``) in turn until ``deadline``, each stopped after ``stall`` layers without
+    progress (None: never); each plan replayed, its detours removed. Without a plan, the moves
+    to the nearest states of the last run (at most :data:`_BEAM_NEAR`) are put in ``near``."""
+    from tube_planner_daemon.task.beam import beam_search
 
     best: list[tuple[int, int]] | None = None
     for width, share in runs:
         left = min(deadline - time.monotonic(), share * timeout_s)
         if left <= 0 or (best is not None and len(best) <= _BEAM_AGAIN * bound):
             break
-        pairs = beam_plan(start, width=width, timeout_s=left)
+        found = beam_search(start, width=width, timeout_s=left, keep=_BEAM_NEAR if near is not None else 0,
+                            stall=stall)
+        pairs = found.plan
+        if near is not None:
+            close = found.near_misplaced is not None and found.near_misplaced <= _BEAM_NEAR_MISPLACED
+            near[:] = [list(m) for m in found.near] if close else []
         if pairs is None or not _valid_plan(start, exp, pairs):
             continue
         pairs = _shorten(start, exp, pairs)
@@ -1034,15 +1048,17 @@ def _crowded(start: TaskState, density: float | None = None) -> bool:
     return start.occupancy.bit_count() >= (_BUILD_DENSITY if density is None else density) * lay.real_mask.bit_count()
 
 
-def _built_plan(start: TaskState, exp: _Expander, *, deadline: float) -> list[tuple[int, int]] | None:
+def _built_plan(start: TaskState, exp: _Expander, *, deadline: float,
+                origins: Sequence[list[tuple[int, int]]] = ()) -> list[tuple[int, int]] | None:
     """Stage 2a of :func:`_search_fast` (:mod:`.build`): a plan that fills a chosen final state
-    hole by hole, or None; replayed against the filters."""
+    hole by hole, from the start or (every third attempt) from the end of one of ``origins``
+    (moves from the start: the beam's nearest states), or None; replayed against the filters."""
     from tube_planner_daemon.task.build import plan_by_building
 
     if deadline - time.monotonic() < 0.5:
         return None
     pairs = plan_by_building(start, deadline=deadline, attempt_s=_BUILD_ATTEMPT_S, max_attempts=_BUILD_ATTEMPTS,
-                             workers=min(_BUILD_WORKERS, os.cpu_count() or 1))
+                             workers=min(_BUILD_WORKERS, os.cpu_count() or 1), origins=origins)
     if pairs is not None and not _valid_plan(start, exp, pairs):
         raise TubeError("building a final state (build.py) gave a plan the simple filters reject")
     return pairs
