@@ -251,3 +251,50 @@ def test_building_from_the_beams_nearest_state_plans_the_rack_the_beam_cannot_fi
     origin = found.near[(solved_by // 3) % len(found.near)]
     assert pairs[: len(origin)] == origin  # ... whose plan begins with the beam's moves
     assert replay_cells(start, origin)[-1] != start.cells
+
+
+def test_a_pool_polled_from_this_process_takes_origins_and_grows():
+    """Round 15: the fast mode starts the attempts early, polls them while it runs the beam,
+    adds origins and more workers later, then waits; closing stops every worker, also twice."""
+    from tube_planner_daemon.task.build import BuildPool
+
+    start = TaskState.from_problem(problem(RACK_40))
+    log = []
+    pool = BuildPool(start, deadline=time.monotonic() + 120, attempt_s=30, workers=1,
+                     log=lambda *entry: log.append(entry))
+    try:
+        assert len(_workers_alive()) == 1
+        t = time.monotonic()
+        while time.monotonic() - t < 0.5:
+            assert pool.poll() in (False, True)
+            time.sleep(0.05)
+        # an origin: one legal move from the start (any tube that can move, to any hole it may enter)
+        move = start.legal_moves()[0]
+        lay = start.layout
+        origin = [(lay.index(move.src), lay.index(move.dst))]
+        pool.add_origins([origin])
+        pool.grow(2)
+        pool.run()
+    finally:
+        pool.close()
+        pool.close()
+    assert pool.finished and pool.plan is not None and pool.resume_at is None
+    assert replay(start, moves_of(start, pool.plan)).is_solved()
+    ks = [k for k, *_ in log]
+    assert len(set(ks)) == len(ks)
+    assert _workers_alive() == []
+
+
+@pytest.mark.parametrize("instance", [2, 8])
+def test_the_fast_mode_plans_crowded_benchmark_racks_and_leaves_no_worker(instance):
+    """40-tube benchmark racks: 2 is planned by building from the beam's nearest state (round 15;
+    before it, not within 10 s, and building from the start alone fails on it), 8 by the beam;
+    the attempts begun early are stopped either way. A generous budget: the machine's load must
+    not decide the outcome (the 10 s figures are the benchmark's)."""
+    from tests.task.bench_racks import single_racks
+
+    p = single_racks(40)[instance]
+    res = plan_task(p, timeout_s=30.0)
+    assert res.status is TaskStatus.SOLVED, res.reason
+    assert replay(TaskState.from_problem(p), res.moves).is_solved()
+    assert _workers_alive() == []

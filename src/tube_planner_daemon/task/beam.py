@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from numba import int64, njit, uint64
@@ -272,17 +273,19 @@ def beam_plan(start: TaskState, *, width: int, timeout_s: float, seed: int = 0,
 
 
 def beam_search(start: TaskState, *, width: int, timeout_s: float, seed: int = 0, max_depth: int = 400,
-                keep: int = 0, stall: int | None = None) -> BeamOutcome:
+                keep: int = 0, stall: int | None = None, poll: Callable[[], bool] | None = None) -> BeamOutcome:
     """:func:`beam_plan` that also keeps, when it finds no plan, the moves to its ``keep``
     nearest states (see the module docstring), and stops once the fewest misplaced tubes of a
-    layer has not fallen for ``stall`` layers (None: never)."""
+    layer has not fallen for ``stall`` layers (None: never), or when ``poll()``, called after
+    every layer, returns True."""
     lay = start.layout
     if not beam_supported(start):
         raise StateError("beam_plan: one rack of at most 64 holes only")
     if start.is_solved():
         return BeamOutcome([])
     rows = start.to_rows()[lay.names[0]]
-    plan, near, near_m = _search(rows, lay.goals[0], width, max_depth, seed, timeout_s, keep=keep, stall=stall)
+    plan, near, near_m = _search(rows, lay.goals[0], width, max_depth, seed, timeout_s, keep=keep, stall=stall,
+                                 poll=poll)
     base, stride = lay.bases[0], lay.stride
     pad = lambda rc: base + (rc[0] + 1) * stride + rc[1] + 1  # noqa: E731
     padded = lambda moves: [(pad(s), pad(d)) for s, d in moves]  # noqa: E731
@@ -303,7 +306,7 @@ def _moves_to(layers: list, j: int, mv: np.ndarray, par: np.ndarray, C: int) -> 
     return [((s // C, s % C), (d // C, d % C)) for s, d in moves]
 
 
-def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None):
+def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, poll=None):
     """``(plan or None, moves to the nearest states, their misplaced count)``, moves as
     ((row, col), (row, col)) pairs."""
     R, C = len(rows), len(rows[0])
@@ -352,6 +355,8 @@ def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None):
         insert_all(table, beam)
         layers.append((par[sel], mv[sel]))
         if time.monotonic() > deadline or (stall is not None and depth - fewest_at > stall):
+            break
+        if poll is not None and poll():
             break
     # a state kept from layer ``depth`` has its parent among the states kept from the layer before
     return None, [_moves_to(layers[:d], j, mv, par, C) for _, d, j, mv, par in nearest], (fewest if nearest else None)

@@ -45,7 +45,7 @@ import heapq
 import os
 import random
 import time
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 from tube_common.errors import ProblemFormatError, TubeError
 from tube_common.problem import Problem, RackProblem
@@ -62,6 +62,7 @@ from tube_planner_daemon.task.weights import WeightMap
 
 if TYPE_CHECKING:
     from tube_planner_daemon.task.batch import BoardBatch, HolePatterns
+    from tube_planner_daemon.task.build import BuildPool
 
 __all__ = [
     "FAST_WEIGHT",
@@ -695,6 +696,26 @@ def _search_fast(
     timeout_s: float,
     max_expanded: int | None,
 ) -> TaskPlanResult:
+    """The default mode (:func:`_fast_stages`); the worker processes of any building attempts
+    started early (stage 2a on crowded racks, round 15) are stopped before it returns."""
+    pools: list[BuildPool] = []
+    try:
+        return _fast_stages(start, wm, w=w, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded, pools=pools)
+    finally:
+        for pool in pools:
+            pool.close()
+
+
+def _fast_stages(
+    start: TaskState,
+    wm: WeightMap,
+    *,
+    w: float,
+    t0: float,
+    timeout_s: float,
+    max_expanded: int | None,
+    pools: list[BuildPool],
+) -> TaskPlanResult:
     """The default mode: the focused search, enforced hill-climbing with restarts, then a
     complete best-first search.
 
@@ -715,7 +736,10 @@ def _search_fast(
     crowded rack (at least :data:`_STUCK_BUILD_DENSITY` of the holes full), without weight-map records
     and without a budget in expansions: :mod:`.build` fills a chosen final state hole by hole
     (at most :data:`_BUILD_ATTEMPTS` attempts of :data:`_BUILD_ATTEMPT_S`, :data:`_BUILD_WORKERS` at a
-    time in worker processes, until :data:`_BUILD_SHARE` of the time budget).
+    time in worker processes, until :data:`_BUILD_SHARE` of the time budget), from the start and
+    from the beam's nearest states. On racks at least :data:`_BUILD_DENSITY` full (round 15) its
+    attempts from the start begin in one worker process right after stage 0, while this process
+    runs the beam and the climbs; ``pools`` gets that pool (the caller stops it).
     Then :func:`_climb_escaping` from the stuck state with the fewest misplaced tubes (then the
     smallest shortfall), within :data:`_ESCAPE_SHARE` of the time budget.
     The escapes try dig-out macro-moves first (:func:`_escape_by_digging`).
@@ -749,12 +773,17 @@ def _search_fast(
             return early
         buffered = early
 
+    pool: BuildPool | None = None  # stage 2a's attempts, begun early on crowded racks (below)
+
     def tick() -> None:
         counts["expanded"] += 1
         if budget >= 0 and counts["expanded"] > budget:
             raise _Budget
-        if counts["expanded"] % 16 == 0 and time.monotonic() > deadline:
-            raise _Budget
+        if counts["expanded"] % 16 == 0:
+            if time.monotonic() > deadline:
+                raise _Budget
+            if pool is not None:
+                pool.poll()  # hand the workers their next attempts
 
     def budget_result() -> TaskPlanResult:
         if budget >= 0 and counts["expanded"] > budget:
@@ -781,14 +810,25 @@ def _search_fast(
         have = buffered  # the plan through the buffer rack (buffer.py, above), for the stages below to beat
     beam = free and _beam_wanted(start)
     near: list[list[tuple[int, int]]] = []  # moves to the beam's nearest states, for stage 2a (round 15)
+    workers = min(_BUILD_WORKERS, os.cpu_count() or 1)
+    if free and _crowded(start) and workers > 1 and (have is None or len(have) > bound):
+        # stage 2a's attempts from the start begin now, in one worker process (round 15)
+        from tube_planner_daemon.task.build import BuildPool
+
+        pool = BuildPool(start, deadline=t0 + _BUILD_SHARE * timeout_s, attempt_s=_BUILD_ATTEMPT_S,
+                         max_attempts=_BUILD_ATTEMPTS, workers=1)
+        pools.append(pool)
     if beam and (have is None or len(have) > bound):
         # a crowded single rack (beam.py): the compiled beam's plan, for the stages below to beat
         crowded = _crowded(start)
         beamed = _beam_first(start, exp, bound, _BEAM_RUNS_CROWDED if crowded else _BEAM_RUNS,
                              deadline=t0 + _BEAM_SHARE * timeout_s, timeout_s=timeout_s, near=near,
-                             stall=_BEAM_STALL_CROWDED if crowded else None)
+                             stall=_BEAM_STALL_CROWDED if crowded else None,
+                             poll=None if pool is None else pool.poll)
         if beamed is not None and (have is None or len(beamed) < len(have)):
             have = beamed
+        if pool is not None and have is None and near:
+            pool.add_origins(near)
     if have is not None and len(have) <= bound:
         return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, have), len(have), lb, True,
                               counts["expanded"], time.monotonic() - t0)
@@ -840,7 +880,7 @@ def _search_fast(
         exp.fill_weight = _UNFILLABLE if exp.use_wm else 0
     if best is None and stuck and free and _crowded(start, _STUCK_BUILD_DENSITY):
         # a crowded rack (build.py): fill a chosen final state hole by hole, within a share of the time
-        best = _built_plan(start, exp, deadline=t1 + _BUILD_SHARE * left_s, origins=near)
+        best = _built_plan(start, exp, deadline=t1 + _BUILD_SHARE * left_s, origins=near, pool=pool, workers=workers)
         if best is None and beam:
             best = _beam_first(start, exp, bound, _BEAM_RUNS_LATE, deadline=t1 + _BEAM_LATE_SHARE * left_s,
                                timeout_s=timeout_s)
@@ -1016,7 +1056,7 @@ def _beam_wanted(start: TaskState) -> bool:
 
 def _beam_first(start: TaskState, exp: _Expander, bound: int, runs: tuple[tuple[int, float], ...], *,
                 deadline: float, timeout_s: float, near: list[list[tuple[int, int]]] | None = None,
-                stall: int | None = None) -> list[tuple[int, int]] | None:
+                stall: int | None = None, poll: Callable[[], bool] | None = None) -> list[tuple[int, int]] | None:
     """The shortest plan of the compiled beam searches (beam.py), ``runs`` of (width, share of
     ``timeout_s``) in turn until ``deadline``, each stopped after ``stall`` layers without
     progress (None: never); each plan replayed, its detours removed. Without a plan, the moves
@@ -1029,7 +1069,7 @@ def _beam_first(start: TaskState, exp: _Expander, bound: int, runs: tuple[tuple[
         if left <= 0 or (best is not None and len(best) <= _BEAM_AGAIN * bound):
             break
         found = beam_search(start, width=width, timeout_s=left, keep=_BEAM_NEAR if near is not None else 0,
-                            stall=stall)
+                            stall=stall, poll=poll)
         pairs = found.plan
         if near is not None:
             close = found.near_misplaced is not None and found.near_misplaced <= _BEAM_NEAR_MISPLACED
@@ -1048,17 +1088,28 @@ def _crowded(start: TaskState, density: float | None = None) -> bool:
     return start.occupancy.bit_count() >= (_BUILD_DENSITY if density is None else density) * lay.real_mask.bit_count()
 
 
-def _built_plan(start: TaskState, exp: _Expander, *, deadline: float,
-                origins: Sequence[list[tuple[int, int]]] = ()) -> list[tuple[int, int]] | None:
-    """Stage 2a of :func:`_search_fast` (:mod:`.build`): a plan that fills a chosen final state
+def _built_plan(start: TaskState, exp: _Expander, *, deadline: float, origins: Sequence[list[tuple[int, int]]] = (),
+                pool: BuildPool | None = None, workers: int = 1) -> list[tuple[int, int]] | None:
+    """Stage 2a of :func:`_fast_stages` (:mod:`.build`): a plan that fills a chosen final state
     hole by hole, from the start or (every third attempt) from the end of one of ``origins``
-    (moves from the start: the beam's nearest states), or None; replayed against the filters."""
+    (moves from the start: the beam's nearest states), or None; replayed against the filters.
+    With ``pool`` (attempts begun early, their origins given), it goes on with ``workers``
+    workers until its own deadline, and on in this process if every worker failed."""
     from tube_planner_daemon.task.build import plan_by_building
 
-    if deadline - time.monotonic() < 0.5:
-        return None
-    pairs = plan_by_building(start, deadline=deadline, attempt_s=_BUILD_ATTEMPT_S, max_attempts=_BUILD_ATTEMPTS,
-                             workers=min(_BUILD_WORKERS, os.cpu_count() or 1), origins=origins)
+    if pool is not None:
+        pool.grow(workers)
+        pool.run()
+        pool.close()
+        pairs = pool.plan
+        if pairs is None and pool.resume_at is not None:
+            pairs = plan_by_building(start, deadline=pool.deadline, attempt_s=_BUILD_ATTEMPT_S,
+                                     max_attempts=_BUILD_ATTEMPTS, origins=pool.jobs.prefixes)
+    else:
+        if deadline - time.monotonic() < 0.5:
+            return None
+        pairs = plan_by_building(start, deadline=deadline, attempt_s=_BUILD_ATTEMPT_S, max_attempts=_BUILD_ATTEMPTS,
+                                 workers=workers, origins=origins)
     if pairs is not None and not _valid_plan(start, exp, pairs):
         raise TubeError("building a final state (build.py) gave a plan the simple filters reject")
     return pairs
