@@ -209,22 +209,23 @@ def test_attempts_from_origins_take_every_third_turn_and_keep_their_moves():
     assert origin_state.cells[b] == ord("1") and origin_state.cells[a] == ord(".")
     got = [(jobs.spec(k)[0] is start, *jobs.spec(k)[1:]) for k in range(10)]
     assert got == [
-        (False, "down", 0), (True, "down", 0), (True, "up", 0),   # origin 0, start, start
-        (False, "down", 0), (True, "right", 0), (True, "left", 0),  # origin 1 (no moves: the start's cells)
-        (False, "up", 0), (True, "down", 1), (True, "up", 1),  # origin 0 again, its second sweep
-        (False, "up", 0),
+        (False, "down", 0), (False, "down", 0), (True, "down", 0),  # origin 0, origin 1, the start
+        (False, "up", 0), (False, "up", 0), (True, "up", 0),  # the origins' second sweeps, the start's
+        (False, "right", 0), (False, "right", 0), (True, "right", 0),
+        (False, "left", 0),
     ]
-    assert jobs.spec(3)[0].cells == start.cells
-    assert jobs.plan(0, [(b, a)]) == [(a, b), (b, a)] and jobs.plan(1, [(b, a)]) == [(b, a)]
-    assert jobs.plan(3, [(b, a)]) == [(b, a)]
+    assert jobs.spec(0)[0] is origin_state and jobs.spec(1)[0].cells == start.cells  # origin 1: no moves
+    assert jobs.plan(0, [(b, a)]) == [(a, b), (b, a)] and jobs.plan(2, [(b, a)]) == [(b, a)]
+    assert jobs.plan(1, [(b, a)]) == [(b, a)]
     # without origins the schedule is the start's alone
     plain = _Jobs(start, [])
     assert [plain.spec(k)[1:] for k in range(5)] == [(SWEEPS[k % 4], k // 4) for k in range(5)]
-    # origins added later take the next attempts not yet decided, every third from then on
+    # origins added later take two of three of the attempts not yet decided, from then on
     late = _Jobs(start)
     assert [late.spec(k)[0] is start for k in range(2)] == [True, True]
     late.add_origins([[(a, b)]])
-    assert [late.spec(k)[0] is start for k in range(2, 8)] == [False, False, True, True, False, True]
+    assert [late.spec(k)[0] is start for k in range(2, 8)] == [False, False, True, False, False, True]
+    assert [late.spec(k)[1] for k in range(2, 8)] == ["down", "up", "right", "right", "left", "left"]
 
 
 def test_building_from_the_beams_nearest_state_plans_the_rack_the_beam_cannot_finish():
@@ -247,8 +248,8 @@ def test_building_from_the_beams_nearest_state_plans_the_rack_the_beam_cannot_fi
                              log=lambda *entry: log.append(entry))
     assert pairs is not None and replay(start, moves_of(start, pairs)).is_solved()
     solved_by = log[-1][0]
-    assert log[-1][4] == "solved" and solved_by % 3 == 0  # an attempt from an origin ...
-    origin = found.near[(solved_by // 3) % len(found.near)]
+    assert log[-1][4] == "solved" and solved_by % 3 != 2  # an attempt from an origin ...
+    origin = found.near[(solved_by - solved_by // 3) % len(found.near)]
     assert pairs[: len(origin)] == origin  # ... whose plan begins with the beam's moves
     assert replay_cells(start, origin)[-1] != start.cells
 

@@ -31,8 +31,8 @@ This module chooses the end first and fills it in an order known to work:
    its own time, until one reaches the goal, the deadline passes or a number of attempts failed;
    optionally several at once in worker processes (round 14: on 2 cores the 40-tube benchmark
    racks 4, 5 and 10 are built 1-3 s sooner), and optionally from other states as well
-   (*origins*: moves from the start, e.g. to the compiled beam's nearest states; round 15: every
-   third attempt, and the plan begins with the origin's moves).
+   (*origins*: moves from the start, e.g. to the compiled beam's nearest states; round 15: two of
+   every three attempts, and the plan begins with the origin's moves).
 
 It is incomplete (a failed attempt proves nothing) and its plans are long (on the 40-tube
 benchmark racks 4-6x the misplaced count before the caller removes detours), so the fast
@@ -265,9 +265,12 @@ def plan_by_building(start: TaskState, *, deadline: float, attempt_s: float, max
     the attempts go on in this process.
 
     ``origins`` (round 15): moves from ``start`` (legal, not checked here) to other states to build
-    from. Every third attempt, from the first on, is from them, one origin after another (each
-    origin's attempts take the sweeps and seeds as the start's do), the others from ``start``; an
-    attempt from an origin that reaches the goal returns the origin's moves followed by its own."""
+    from. Two of every three attempts (the first two, the fourth and fifth, ...) are from them, one
+    origin after another (each origin's attempts take the sweeps and seeds as the start's do), the
+    others from ``start``; an attempt from an origin that reaches the goal returns the origin's
+    moves followed by its own. (From one of the compiled beam's nearest states an attempt that
+    succeeds takes about 0.5 s; on the 40-tube benchmark rack 2, 8 such states, the four sweeps
+    each: 8 of 32 attempts built, 5 of the 8 states by some sweep.)"""
     jobs = _Jobs(start, origins)
     if workers > 1:
         pool = BuildPool(start, deadline=deadline, attempt_s=attempt_s, max_attempts=max_attempts, log=log,
@@ -312,11 +315,17 @@ class _Jobs:
         self._specs: list[tuple[int, int]] = []  # per attempt: (origin, or -1 for the start; its own number)
         self._own: dict[int, int] = {}  # attempts made so far per origin (-1: the start)
         self._from_origins = 0
+        self._since = 0  # the first attempt decided after the first origin came
+        self._share = (2, 3)  # of the attempts from then on, this share from the origins
         self.add_origins(origins)
 
-    def add_origins(self, origins: Sequence[Pairs]) -> None:
-        """More states to build from, as moves from the start; the attempts not yet asked for
-        take them in turn."""
+    def add_origins(self, origins: Sequence[Pairs], share: tuple[int, int] = (2, 3)) -> None:
+        """More states to build from, as moves from the start; of the attempts not yet asked for,
+        ``share`` (a fraction) take them in turn, the first of them at once (the share is the
+        first call's)."""
+        if origins and not self.bases:
+            self._since = len(self._specs)
+            self._share = share
         for moves in origins:
             self.prefixes.append(list(moves))
             self.bases.append(TaskState(self.start.layout, replay_cells(self.start, moves)[-1]))
@@ -325,7 +334,8 @@ class _Jobs:
         while len(self._specs) <= k:
             n = len(self._specs)
             origin = -1
-            if self.bases and 3 * self._from_origins <= n:  # every third attempt from the origins
+            num, den = self._share
+            if self.bases and den * self._from_origins < num * (n - self._since + 1):
                 origin = self._from_origins % len(self.bases)
                 self._from_origins += 1
             own = self._own.get(origin, 0)
@@ -403,9 +413,10 @@ class BuildPool:
         self._sel = selectors.DefaultSelector()
         self.grow(workers)
 
-    def add_origins(self, origins: Sequence[Pairs]) -> None:
-        """Origins for the attempts not yet handed out (see :func:`plan_by_building`)."""
-        self.jobs.add_origins(origins)
+    def add_origins(self, origins: Sequence[Pairs], share: tuple[int, int] = (2, 3)) -> None:
+        """Origins for the attempts not yet handed out (see :func:`plan_by_building` and
+        ``_Jobs.add_origins``)."""
+        self.jobs.add_origins(origins, share)
 
     def grow(self, workers: int) -> None:
         """Start workers until there are ``workers``, each with an attempt."""

@@ -822,13 +822,18 @@ def _fast_stages(
         # a crowded single rack (beam.py): the compiled beam's plan, for the stages below to beat
         crowded = _crowded(start)
         beamed = _beam_first(start, exp, bound, _BEAM_RUNS_CROWDED if crowded else _BEAM_RUNS,
-                             deadline=t0 + _BEAM_SHARE * timeout_s, timeout_s=timeout_s, near=near,
-                             stall=_BEAM_STALL_CROWDED if crowded else None,
+                             deadline=t0 + _BEAM_SHARE * timeout_s, timeout_s=timeout_s, near=near if crowded else None,
+                             stalls=_BEAM_STALL_CROWDED if crowded else (), again=float("inf") if crowded else _BEAM_AGAIN,
                              poll=None if pool is None else pool.poll)
         if beamed is not None and (have is None or len(beamed) < len(have)):
             have = beamed
         if pool is not None and have is None and near:
-            pool.add_origins(near)
+            # states 1-2 tubes from the goal are built from more often than those 3-4 away (round 15)
+            m_near = TaskState(start.layout, replay_cells(start, near[0])[-1]).misplaced()
+            pool.add_origins(near, share=_NEAR_SHARE_CLOSE if m_near <= _NEAR_CLOSE else _NEAR_SHARE)
+    if pool is not None and have is not None:
+        pool.close()  # stage 2a will not run: a plan to beat exists (its workers would only take a core)
+        pool = None
     if have is not None and len(have) <= bound:
         return TaskPlanResult(TaskStatus.SOLVED, "", _plan_moves(start, have), len(have), lb, True,
                               counts["expanded"], time.monotonic() - t0)
@@ -909,6 +914,8 @@ def _fast_stages(
         best, n = _focused_plan(focused, start, exp, timeout_s=_FOCUSED_LATE_SHARE * left,
                                 max_expanded=None if more is None else int(_FOCUSED_LATE_SHARE * more))
         counts["expanded"] += n
+    if pool is not None:
+        pool.close()  # done with stage 2a (or a plan came before it)
     pairs = best
     try:
         if pairs is None:
@@ -1036,10 +1043,13 @@ def _buffer_hint(start: TaskState, may: bool = False) -> str:
 
 _BEAM_DENSITY = (0.7, 0.9)  #: beam.py runs on single racks with at least / less than these shares of their holes full ...
 _BEAM_RUNS = ((500, 0.2), (2000, 0.25))  #: ... with these widths in turn, each for at most this share of the time budget ...
-_BEAM_RUNS_CROWDED = ((2000, 0.25),)  #: ... from _BUILD_DENSITY full on, this first (1000 and 0.12 before round 15) ...
-_BEAM_STALL_CROWDED = 15  #: ... stopped once its fewest misplaced has not fallen for this many layers, ...
-_BEAM_NEAR = 2  #: ... and its nearest states kept for stage 2a to build from (build.py origins, round 15) ...
-_BEAM_NEAR_MISPLACED = 4  #: ... if they leave at most this many tubes misplaced
+_BEAM_RUNS_CROWDED = ((1000, 0.12), (2000, 0.25))  #: ... from _BUILD_DENSITY full on, these first (the second only without a plan; round 15) ...
+_BEAM_STALL_CROWDED = (None, 25)  #: ... each stopped once its fewest misplaced has not fallen for this many layers (None: never), ...
+_BEAM_NEAR = 4  #: ... and its nearest states kept for stage 2a to build from (build.py origins, round 15) ...
+_BEAM_NEAR_MISPLACED = 4  #: ... if they leave at most this many tubes misplaced; ...
+_NEAR_CLOSE = 2  #: ... with at most this many, two of three attempts from then on are from them, ...
+_NEAR_SHARE_CLOSE = (2, 3)
+_NEAR_SHARE = (1, 3)  #: ... else one of three
 _BEAM_RUNS_LATE = ((2000, 0.25),)  #: ... and this after the build stage, until _BEAM_LATE_SHARE of the time left after stage 0 ...
 _BEAM_LATE_SHARE = 0.95
 _BEAM_AGAIN = 1.2  #: ... the next only while the best plan is above this many times the admissible bound ...
@@ -1056,24 +1066,29 @@ def _beam_wanted(start: TaskState) -> bool:
 
 def _beam_first(start: TaskState, exp: _Expander, bound: int, runs: tuple[tuple[int, float], ...], *,
                 deadline: float, timeout_s: float, near: list[list[tuple[int, int]]] | None = None,
-                stall: int | None = None, poll: Callable[[], bool] | None = None) -> list[tuple[int, int]] | None:
+                stalls: tuple[int | None, ...] = (), again: float = _BEAM_AGAIN,
+                poll: Callable[[], bool] | None = None) -> list[tuple[int, int]] | None:
     """The shortest plan of the compiled beam searches (beam.py), ``runs`` of (width, share of
-    ``timeout_s``) in turn until ``deadline``, each stopped after ``stall`` layers without
-    progress (None: never); each plan replayed, its detours removed. Without a plan, the moves
-    to the nearest states of the last run (at most :data:`_BEAM_NEAR`) are put in ``near``."""
+    ``timeout_s``) in turn until ``deadline`` or a plan of at most ``again`` times ``bound``
+    moves, run ``i`` stopped after ``stalls[i]`` layers without progress (None or no entry:
+    never), every run once ``poll()`` is True; each plan replayed, its detours removed. Without
+    a plan, the moves to the nearest states of the run that came nearest (the later on a tie; at
+    most :data:`_BEAM_NEAR`, if they leave at most :data:`_BEAM_NEAR_MISPLACED` tubes misplaced)
+    are put in ``near``."""
     from tube_planner_daemon.task.beam import beam_search
 
     best: list[tuple[int, int]] | None = None
-    for width, share in runs:
+    nearest = _BEAM_NEAR_MISPLACED + 1  # the fewest misplaced of the nearest states kept in ``near``
+    for i, (width, share) in enumerate(runs):
         left = min(deadline - time.monotonic(), share * timeout_s)
-        if left <= 0 or (best is not None and len(best) <= _BEAM_AGAIN * bound):
+        if left <= 0 or (best is not None and len(best) <= again * bound) or (poll is not None and poll()):
             break
         found = beam_search(start, width=width, timeout_s=left, keep=_BEAM_NEAR if near is not None else 0,
-                            stall=stall, poll=poll)
+                            stall=stalls[i] if i < len(stalls) else None, poll=poll)
         pairs = found.plan
-        if near is not None:
-            close = found.near_misplaced is not None and found.near_misplaced <= _BEAM_NEAR_MISPLACED
-            near[:] = [list(m) for m in found.near] if close else []
+        if near is not None and found.near_misplaced is not None and found.near_misplaced <= nearest:
+            nearest = found.near_misplaced
+            near[:] = [list(m) for m in found.near]
         if pairs is None or not _valid_plan(start, exp, pairs):
             continue
         pairs = _shorten(start, exp, pairs)
