@@ -700,22 +700,14 @@ def _search_fast(
     started early (stage 2a on crowded racks, round 15) are stopped before it returns."""
     pools: list[BuildPool] = []
     try:
-        return _fast_stages(start, wm, w=w, t0=t0, timeout_s=timeout_s, max_expanded=max_expanded, pools=pools)
+        return _fast_stages(start, wm, w, t0, timeout_s, max_expanded, pools)
     finally:
         for pool in pools:
             pool.close()
 
 
-def _fast_stages(
-    start: TaskState,
-    wm: WeightMap,
-    *,
-    w: float,
-    t0: float,
-    timeout_s: float,
-    max_expanded: int | None,
-    pools: list[BuildPool],
-) -> TaskPlanResult:
+def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s: float, max_expanded: int | None,
+                 pools: list[BuildPool]) -> TaskPlanResult:
     """The default mode: the focused search, enforced hill-climbing with restarts, then a
     complete best-first search.
 
