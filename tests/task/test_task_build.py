@@ -299,3 +299,17 @@ def test_the_fast_mode_plans_crowded_benchmark_racks_and_leaves_no_worker(instan
     assert res.status is TaskStatus.SOLVED, res.reason
     assert replay(TaskState.from_problem(p), res.moves).is_solved()
     assert _workers_alive() == []
+
+
+def test_workers_that_cannot_run_do_not_stop_the_beam(monkeypatch):
+    """The early pool finishes at once when its workers die; the beam, polled with it, must go
+    on (it stops early only for the pool's plan): rack 8 is the beam's (round 12)."""
+    import tube_planner_daemon.task.build as build
+    from tests.task.bench_racks import single_racks
+
+    monkeypatch.setattr(build, "_WORKER_ARGS", ("-c", "import sys; sys.exit(3)"))  # dies at once
+    p = single_racks(40)[8]
+    res = plan_task(p, timeout_s=15.0)
+    assert res.status is TaskStatus.SOLVED, res.reason
+    assert replay(TaskState.from_problem(p), res.moves).is_solved()
+    assert _workers_alive() == []

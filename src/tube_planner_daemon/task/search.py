@@ -816,7 +816,8 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
         beamed = _beam_first(start, exp, bound, _BEAM_RUNS_CROWDED if crowded else _BEAM_RUNS,
                              deadline=t0 + _BEAM_SHARE * timeout_s, timeout_s=timeout_s, near=near if crowded else None,
                              stalls=_BEAM_STALL_CROWDED if crowded else (), again=float("inf") if crowded else _BEAM_AGAIN,
-                             poll=None if pool is None else pool.poll)
+                             # the beam stops early only for a plan (not when the workers are gone)
+                             poll=None if pool is None else (lambda p=pool: p.poll() and p.plan is not None))
         if beamed is not None and (have is None or len(beamed) < len(have)):
             have = beamed
         if pool is not None and have is None and near:
