@@ -821,7 +821,7 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
         if beamed is not None and (have is None or len(beamed) < len(have)):
             have = beamed
         if pool is not None and have is None and near:
-            # states 1-2 tubes from the goal are built from more often than those 3-4 away (round 15)
+            # states 1-2 tubes from the goal are built from more often than those 3-5 away (round 15)
             m_near = TaskState(start.layout, replay_cells(start, near[0])[-1]).misplaced()
             pool.add_origins(near, share=_NEAR_SHARE_CLOSE if m_near <= _NEAR_CLOSE else _NEAR_SHARE)
     if pool is not None and have is not None:
@@ -1099,8 +1099,9 @@ def _crowded(start: TaskState, density: float | None = None) -> bool:
 def _built_plan(start: TaskState, exp: _Expander, *, deadline: float, origins: Sequence[list[tuple[int, int]]] = (),
                 pool: BuildPool | None = None, workers: int = 1) -> list[tuple[int, int]] | None:
     """Stage 2a of :func:`_fast_stages` (:mod:`.build`): a plan that fills a chosen final state
-    hole by hole, from the start or (every third attempt) from the end of one of ``origins``
-    (moves from the start: the beam's nearest states), or None; replayed against the filters.
+    hole by hole, from the start or from the end of one of ``origins`` (moves from the start: the
+    beam's nearest states; two of every three attempts, :func:`.build.plan_by_building`), or None;
+    replayed against the filters.
     With ``pool`` (attempts begun early, their origins given), it goes on with ``workers``
     workers until its own deadline, and on in this process if every worker failed."""
     from tube_planner_daemon.task.build import plan_by_building
