@@ -17,8 +17,10 @@ fast mode uses its plan as the one the other stages must beat. When it finds no 
 then the best guide, then the shallowest), and may stop once the fewest misplaced has not fallen
 for ``stall`` layers: on crowded racks :mod:`.build` starts from them (round 15: on the 40-tube
 benchmark rack 2 the beam ends with one tube misplaced that it cannot finish, and building from
-there reaches the goal in under a second). About 0.5 µs per child; the
-first call in a process loads the compiled code from numba's cache (or compiles it, 5 s).
+there reaches the goal in under a second). About 0.12–0.16 µs per child kept (round 16: the
+filters as shifts with edge masks, the children written in place and the per-layer table emptied
+entry by entry, 2.5–3x round 12's kernels with the same results); the first call in a process
+loads the compiled code from numba's cache (or compiles it, 5 s).
 """
 
 from __future__ import annotations
@@ -35,42 +37,33 @@ from tube_planner_daemon.task.state import TaskState
 
 __all__ = ["BeamOutcome", "beam_plan", "beam_search", "beam_supported", "warm_up"]
 
-DIRS = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]  # U D L R UL UR DL DR
-
-
 def masks(R, C):
-    N = R * C
-    ALL = (1 << N) - 1
-    valid = np.zeros(8, np.uint64)
-    out = np.zeros(8, np.uint64)
-    ks = np.zeros(8, np.int64)
-    for j, (dr, dc) in enumerate(DIRS):
-        v = 0
-        for r in range(R):
-            for c in range(C):
-                if 0 <= r + dr < R and 0 <= c + dc < C:
-                    v |= 1 << (r * C + c)
-        valid[j] = v
-        out[j] = ALL & ~v
-        ks[j] = dr * C + dc
-    return np.uint64(ALL), valid, out, ks
+    """The board constants of an ``R`` x ``C`` rack for :func:`acc`: every hole, the row stride,
+    and the holes of the top row, the bottom row, the left and the right column."""
+    top = bot = left = right = 0
+    for c in range(C):
+        top |= 1 << c
+        bot |= 1 << ((R - 1) * C + c)
+    for r in range(R):
+        left |= 1 << (r * C)
+        right |= 1 << (r * C + C - 1)
+    return (np.uint64((1 << (R * C)) - 1), np.int64(C), np.uint64(top), np.uint64(bot), np.uint64(left),
+            np.uint64(right))
 
 
 @njit(cache=True, inline="always")
-def nbr(E, j, ALL, valid, out, ks):
-    k = ks[j]
-    if k > 0:
-        return ((E >> uint64(k)) & valid[j]) | out[j]
-    return (((E << uint64(-k)) & ALL) & valid[j]) | out[j]
-
-
-@njit(cache=True)
-def acc(occ, ALL, valid, out, ks):
+def acc(occ, ALL, C, top, bot, left, right):
+    """The holes that pass one of the six filter patterns: bit ``i`` of ``nX`` says that hole
+    ``i``'s neighbour ``X`` is empty or off the rack (the neighbour above hole ``i`` is ``i - C``)."""
     E = ~occ & ALL
-    nU = nbr(E, 0, ALL, valid, out, ks); nD = nbr(E, 1, ALL, valid, out, ks)
-    nL = nbr(E, 2, ALL, valid, out, ks); nR = nbr(E, 3, ALL, valid, out, ks)
-    nUL = nbr(E, 4, ALL, valid, out, ks); nUR = nbr(E, 5, ALL, valid, out, ks)
-    nDL = nbr(E, 6, ALL, valid, out, ks); nDR = nbr(E, 7, ALL, valid, out, ks)
+    nU = ((E << uint64(C)) & ALL) | top
+    nD = (E >> uint64(C)) | bot
+    nL = ((E << uint64(1)) & ~left & ALL) | left
+    nR = ((E >> uint64(1)) & ~right) | right
+    nUL = ((E << uint64(C + 1)) & ~left & ALL) | left | top
+    nUR = ((E << uint64(C - 1)) & ~right & ALL) | right | top
+    nDL = ((E >> uint64(C - 1)) & ~left) | left | bot
+    nDR = ((E >> uint64(C + 1)) & ~right) | right | bot
     up = nUL & nU & nUR
     lo = nDL & nD & nDR
     return ((nU & nD) | (nL & nR) | (up & nL & nDL) | (up & nR & nDR)
@@ -90,13 +83,22 @@ def lowbit_index(x):
     return popcount((x & (~x + uint64(1))) - uint64(1))
 
 
+@njit(cache=True, inline="always")
+def mix(h, v):
+    """One step of the 64-bit fingerprint of a state's boards (FNV-style, with a shift)."""
+    h ^= v
+    h *= uint64(1099511628211)
+    return h ^ (h >> uint64(29))
+
+
+FP_SEED = 1469598103934665603
+
+
 @njit(cache=True)
 def fingerprint(T):
-    h = uint64(1469598103934665603)
+    h = uint64(FP_SEED)
     for k in range(T.shape[0]):
-        h ^= T[k]
-        h *= uint64(1099511628211)
-        h ^= h >> uint64(29)
+        h = mix(h, T[k])
     return h | uint64(1)
 
 
@@ -128,21 +130,33 @@ def seen(table, h):
 
 
 @njit(cache=True)
-def insert_all(table, states):
-    for i in range(states.shape[0]):
-        visit(table, fingerprint(states[i]))
+def insert_all(table, hashes):
+    for i in range(hashes.shape[0]):
+        visit(table, hashes[i])
 
 
 @njit(cache=True)
-def guide(T, A, occ, ALL, valid, out, ks):
-    K = T.shape[0]
-    a0 = acc(occ, ALL, valid, out, ks)
+def forget_all(table, hashes):
+    """Empty ``table`` again after only ``hashes`` were inserted (cheaper than clearing it all)."""
+    m = uint64(table.shape[0] - 1)
+    for j in range(hashes.shape[0]):
+        i = hashes[j] & m
+        while table[i] != 0:
+            table[i] = 0
+            i = (i + uint64(1)) & m
+
+
+@njit(cache=True, inline="always")
+def guide(ch, n, A, occ, ALL, C, top, bot, left, right):
+    """The level guide of state ``ch[n]`` (its occupancy ``occ``) and its misplaced count."""
+    K = ch.shape[1]
+    a0 = acc(occ, ALL, C, top, bot, left, right)
     pick0 = occ & a0
-    a1 = acc(occ & ~pick0, ALL, valid, out, ks)
+    a1 = acc(occ & ~pick0, ALL, C, top, bot, left, right)
     M = uint64(0)
     g = 0
     for k in range(K):
-        mk = T[k] & ~A[k]
+        mk = ch[n, k] & ~A[k]
         if mk:
             M |= mk
             EA = A[k] & ~occ  # this type's empty goal holes: 0 / 1 / 2 as the best is open now / later / neither
@@ -154,30 +168,32 @@ def guide(T, A, occ, ALL, valid, out, ks):
 
 
 @njit(cache=True)
-def expand(beam, nbeam, A, ALL, valid, out, ks, table, layer_table, cap):
-    K = beam.shape[1]
+def expand(beam, A, ALL, C, top, bot, left, right, table, layer_table, cap):
+    """Every child of every state of ``beam`` not in ``table`` (the states kept so far), each once:
+    the children's boards, fingerprints, parents, moves, guides and misplaced counts.
+    ``layer_table`` must be empty; it is empty again on return."""
+    nbeam, K = beam.shape
     ch = np.empty((cap, K), np.uint64)
+    hs = np.empty(cap, np.uint64)
     par = np.empty(cap, np.int32)
     mv = np.empty((cap, 2), np.int16)
     score = np.empty(cap, np.int32)
     mis_out = np.empty(cap, np.int32)
     n = 0
-    layer_table[:] = 0
     for i in range(nbeam):
-        T = beam[i]
         occ = uint64(0)
         for k in range(K):
-            occ |= T[k]
-        picks = occ & acc(occ, ALL, valid, out, ks)
+            occ |= beam[i, k]
+        picks = occ & acc(occ, ALL, C, top, bot, left, right)
         while picks:
             s = lowbit_index(picks)
             sb = uint64(1) << uint64(s)
             picks &= ~sb
             occ_s = occ & ~sb
-            dsts = acc(occ_s, ALL, valid, out, ks) & ~occ_s & ~sb & ALL
+            dsts = acc(occ_s, ALL, C, top, bot, left, right) & ~occ_s & ~sb & ALL
             ks_t = 0
             for k in range(K):
-                if T[k] & sb:
+                if beam[i, k] & sb:
                     ks_t = k
             while dsts:
                 d = lowbit_index(dsts)
@@ -185,21 +201,26 @@ def expand(beam, nbeam, A, ALL, valid, out, ks, table, layer_table, cap):
                 dsts &= ~db
                 if n >= cap:
                     continue
-                C2 = ch[n]
+                h = uint64(FP_SEED)
                 for k in range(K):
-                    C2[k] = T[k]
-                C2[ks_t] = (C2[ks_t] & ~sb) | db
-                h = fingerprint(C2)
+                    v = beam[i, k]
+                    if k == ks_t:
+                        v = (v & ~sb) | db
+                    ch[n, k] = v
+                    h = mix(h, v)
+                h |= uint64(1)
                 if seen(table, h) or not visit(layer_table, h):
                     continue
-                mis, g = guide(C2, A, occ_s | db, ALL, valid, out, ks)
+                mis, g = guide(ch, n, A, occ_s | db, ALL, C, top, bot, left, right)
+                hs[n] = h
                 par[n] = i
                 mv[n, 0] = s
                 mv[n, 1] = d
                 score[n] = g
                 mis_out[n] = mis
                 n += 1
-    return ch[:n], par[:n], mv[:n], score[:n], mis_out[:n]
+    forget_all(layer_table, hs[:n])
+    return ch[:n], hs[:n], par[:n], mv[:n], score[:n], mis_out[:n]
 
 
 @njit(cache=True)
@@ -310,7 +331,7 @@ def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, po
     """``(plan or None, moves to the nearest states, their misplaced count)``, moves as
     ((row, col), (row, col)) pairs."""
     R, C = len(rows), len(rows[0])
-    ALL, valid, out, ks = masks(R, C)
+    board = masks(R, C)
     types = sorted({ch for row in rows for ch in row if ch != "."})
     K = len(types)
     T0 = np.zeros(K, np.uint64)
@@ -329,13 +350,13 @@ def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, po
     cap = W * 256
     table = np.zeros(1 << max(16, int(np.ceil(np.log2(W * max_depth + 1))) + 1), np.uint64)
     layer_table = np.zeros(1 << (int(np.ceil(np.log2(cap))) + 1), np.uint64)
-    insert_all(table, T0[None, :].copy())
+    visit(table, np.uint64(fingerprint(T0)))
     beam = T0[None, :].copy()
     layers: list = []
     nearest: list = []  # (score, depth, index, moves, parents) of the states with the fewest misplaced so far
     fewest, fewest_at = 1 << 30, 0
     for depth in range(max_depth):
-        ch, par, mv, score, mis = expand(beam, beam.shape[0], A, ALL, valid, out, ks, table, layer_table, cap)
+        ch, hs, par, mv, score, mis = expand(beam, A, *board, table, layer_table, cap)
         if ch.shape[0] == 0:
             break
         done = np.nonzero(mis == 0)[0]
@@ -352,7 +373,7 @@ def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, po
             del nearest[keep:]
         sel = select(score, W, seed * 1000003 + depth)
         beam = ch[sel]
-        insert_all(table, beam)
+        insert_all(table, hs[sel])
         layers.append((par[sel], mv[sel]))
         if time.monotonic() > deadline or (stall is not None and depth - fewest_at > stall):
             break
