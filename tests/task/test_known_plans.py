@@ -1,11 +1,12 @@
 """Plans for crowded racks that the fast mode does not solve within its budget, kept as facts.
 
 ``tests/task/data/plans_40/*.json`` holds plans found by ``bench/probe_build_order.py`` (instances
-4, 5 and 10) and ``bench/probe_beam.py`` at width 60000 (instance 2, round 14) for
-40-tube racks of ``bench/task_planner.py`` (seed 3): each one is replayed here against the
-six filters and must reach the goal. They prove those racks feasible (docs/task_planner.md,
-rounds 9 and 14). When they were found the fast mode did not solve them within 10 s; since
-rounds 12-13 it solves 4, 5 and 10, not 2.
+4, 5 and 10), ``bench/probe_beam.py`` at width 60000 (instance 2, round 14) and a width-20000 beam
+followed by building from its nearest states (instance 11, round 16) for 40-tube racks of
+``bench/task_planner.py`` (seed 3): each one is replayed here against the six filters and must
+reach the goal. They prove those racks feasible (docs/task_planner.md, rounds 9, 14 and 16). When
+they were found the fast mode did not solve them within 10 s; since rounds 12-15 it solves 4, 5,
+10 and (in about half the runs) 2, not 11.
 """
 
 from __future__ import annotations
