@@ -13,7 +13,7 @@ from tests.task.test_task_sat import moves_of
 from tests.task.test_task_search import bfs_optimum, problem, replay, small_problems
 from tube_common.errors import StateError
 from tube_planner_daemon.task import TaskState, plan_task
-from tube_planner_daemon.task.beam import acc, beam_plan, beam_search, beam_supported, masks
+from tube_planner_daemon.task.beam import acc, beam_plan, beam_search, beam_supported, expand, insert_all, masks
 from tube_planner_daemon.task.search import _beam_wanted
 from tube_planner_daemon.task.state import accessible_mask
 
@@ -32,6 +32,42 @@ def test_the_compiled_filter_equals_the_packages_on_every_hole(rows, cols, data)
         for c in range(cols):
             padded = lay.bases[0] + (r + 1) * lay.stride + c + 1
             assert (got >> (r * cols + c) & 1) == (want >> padded & 1), (r, c, s)
+
+
+@settings(max_examples=100, deadline=None)
+@given(rows=st.integers(2, 6), cols=st.integers(2, 8), data=st.data())
+def test_one_layer_gives_every_new_child_once_and_leaves_the_layer_table_empty(rows, cols, data):
+    # the per-layer table is emptied entry by entry (forget_all), not cleared: check that it is empty
+    # after every layer and that the children are exactly the distinct states one legal move away
+    n = rows * cols
+    kinds = data.draw(st.lists(st.sampled_from(".12"), min_size=n, max_size=n))
+    K = 2
+    beam = np.zeros((1, K), np.uint64)
+    for i, ch in enumerate(kinds):
+        if ch != ".":
+            beam[0, int(ch) - 1] |= np.uint64(1 << i)
+    A = np.zeros(K, np.uint64)  # no goal holes: every tube misplaced
+    table = np.zeros(1 << 12, np.uint64)
+    layer = np.zeros(1 << 12, np.uint64)
+    board = masks(rows, cols)
+    ch, hs, par, mv, score, mis = expand(beam, A, *board, table, layer, 1 << 10)
+    assert not layer.any()
+    occ = int(beam[0, 0] | beam[0, 1])
+    want = set()
+    for s in range(n):
+        if occ >> s & 1 and int(acc(np.uint64(occ), *board)) >> s & 1:
+            after = occ & ~(1 << s)
+            for d in range(n):
+                if not after >> d & 1 and d != s and int(acc(np.uint64(after), *board)) >> d & 1:
+                    want.add((s, d))
+    got = {(int(a), int(b)) for a, b in mv}
+    assert got == want and len(got) == len(mv)
+    assert len(set(hs.tolist())) == len(hs) and (mis == bin(occ).count("1")).all()
+    # seen states are not children again
+    ch2, *_ = expand(beam, A, *board, table, layer, 1 << 10)
+    insert_all(table, hs)
+    ch3, *_ = expand(beam, A, *board, table, layer, 1 << 10)
+    assert len(ch2) == len(ch) and len(ch3) == 0 and not layer.any()
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
