@@ -253,7 +253,8 @@ def test_refine_shortens_the_plan_and_keeps_it_valid(monkeypatch):
         "1231231231/1231231231/1231231231/1231231231/1231231231",
     ))
     start = TaskState.from_problem(p)
-    monkeypatch.setattr(search, "_FOCUSED_SHARE", 0.0)  # the climbs' plan, not the focused search's
+    monkeypatch.setattr(search, "_FOCUSED_SHARE", 0.0)  # the climbs' plan, not the focused search's ...
+    monkeypatch.setattr(search, "_BEAM_RUNS_SPARSE", ())  # ... nor the compiled beam's (round 16)
     refined = plan_task(p, timeout_s=60)
     with monkeypatch.context() as mp:
         mp.setattr(search, "_REFINE_MIN", 0)
