@@ -811,7 +811,7 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
                          max_attempts=_BUILD_ATTEMPTS, workers=1)
         pools.append(pool)
     if beam and (have is None or len(have) > bound):
-        # a crowded single rack (beam.py): the compiled beam's plan, for the stages below to beat
+        # a single rack 55–90 % full (beam.py): the compiled beam's plan, for the stages below to beat
         crowded = _crowded(start)
         sparse = start.occupancy.bit_count() < _BEAM_SPARSE_BELOW * start.layout.real_mask.bit_count()
         runs = _BEAM_RUNS_CROWDED if crowded else _BEAM_RUNS_SPARSE if sparse else _BEAM_RUNS
