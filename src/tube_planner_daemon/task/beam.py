@@ -263,8 +263,15 @@ def select(score, W, seed):
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel: ``make setup`` calls it once."""
+    """Compile (or load from numba's cache) every kernel: ``make setup`` calls it once, and
+    :func:`beam_search` once per process before its clock starts (loading takes 0.4-0.5 s, which
+    would otherwise come out of the first search's budget: round 16)."""
+    global _loaded
+    _loaded = True
     _search(("12.", "21.", "..."), ("21.", "12.", "..."), 50, 10, 0, 5.0)
+
+
+_loaded = False  #: whether this process has loaded the kernels (warm_up)
 
 
 def beam_supported(start: TaskState) -> bool:
@@ -304,6 +311,8 @@ def beam_search(start: TaskState, *, width: int, timeout_s: float, seed: int = 0
         raise StateError("beam_plan: one rack of at most 64 holes only")
     if start.is_solved():
         return BeamOutcome([])
+    if not _loaded:
+        warm_up()
     rows = start.to_rows()[lay.names[0]]
     plan, near, near_m = _search(rows, lay.goals[0], width, max_depth, seed, timeout_s, keep=keep, stall=stall,
                                  poll=poll)
