@@ -813,8 +813,8 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
     if beam and (have is None or len(have) > bound):
         # a single rack 55–90 % full (beam.py): the compiled beam's plan, for the stages below to beat
         crowded = _crowded(start)
-        sparse = start.occupancy.bit_count() < _BEAM_SPARSE_BELOW * start.layout.real_mask.bit_count()
-        runs = _BEAM_RUNS_CROWDED if crowded else _BEAM_RUNS_SPARSE if sparse else _BEAM_RUNS
+        runs = (_BEAM_RUNS_CROWDED if crowded else _BEAM_RUNS if _crowded(start, _BEAM_SPARSE_BELOW)
+                else _BEAM_RUNS_SPARSE)
         beamed = _beam_first(start, exp, bound, runs,
                              deadline=t0 + _BEAM_SHARE * timeout_s, timeout_s=timeout_s, near=near if crowded else None,
                              stalls=_BEAM_STALL_CROWDED if crowded else (), again=float("inf") if crowded else _BEAM_AGAIN,
