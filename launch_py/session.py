@@ -101,8 +101,22 @@ class CellSession:
         argv = [str(REPO / ".venv" / "bin" / "rosservice"), "call", service] + ([args] if args else [])
         out = subprocess.run(argv, env=self.env, capture_output=True, text=True, timeout=timeout_s)
         if out.returncode != 0:
-            raise RuntimeError(f"rosservice call {service} failed: {out.stderr.strip() or out.stdout.strip()}")
+            raise RuntimeError(f"rosservice call {service} failed: {out.stderr.strip() or out.stdout.strip()}\n"
+                               f"{self.diagnosis()}")
         return yaml.safe_load(out.stdout) or {}
+
+    def diagnosis(self, n: int = 12) -> str:
+        """The last ``n`` lines of the bring-up log and of every node's log (for failure messages:
+        the session's folder may be gone when the failure is read)."""
+        parts = [f"--- bringup.log ({'running' if self.proc.poll() is None else f'exited {self.proc.returncode}'}):",
+                 self.tail(n)]
+        for log in sorted((self.home / "log" / "tube_bringup").glob("*.log")):
+            try:
+                lines = log.read_text(errors="replace").splitlines()[-n:]
+            except OSError:
+                continue
+            parts += [f"--- {log.name}:", *lines]
+        return "\n".join(parts)
 
     def ground_truth(self) -> dict:
         """The simulator's ground truth (racks with state and pose, loose tubes)."""
