@@ -9,11 +9,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.task.bench_racks import single_racks
-from tests.task.test_task_sat import moves_of
+from tests.task.test_task_sat import bfs_hold, hold_goals, holds, moves_of
 from tests.task.test_task_search import bfs_optimum, problem, replay, small_problems
 from tube_common.errors import StateError
 from tube_planner_daemon.task import TaskState, plan_task
-from tube_planner_daemon.task.beam import acc, beam_plan, beam_search, beam_supported, expand, insert_all, masks
+from tube_planner_daemon.task.beam import (acc, beam_plan, beam_search, beam_supported, expand, hold_plan, insert_all,
+                                           masks)
+from tube_planner_daemon.task.sat import HoldGoal
 from tube_planner_daemon.task.search import _beam_wanted
 from tube_planner_daemon.task.state import accessible_mask
 
@@ -129,3 +131,40 @@ def test_the_fast_mode_takes_the_beams_plan_on_a_35_tube_rack():
     assert res.status.value == "solved"
     assert replay(TaskState.from_problem(p), res.moves).is_solved()
     assert res.n_moves <= 36, res.n_moves
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(hold_goals(), st.sampled_from([1, 3, 100000]))
+def test_held_goals_by_the_beam_are_legal_and_as_short_as_bfs_when_it_is_wide(case, width):
+    # build.py asks for held holes and one (hole, type) of any_of; a beam wider than any layer is BFS
+    start, drawn = case
+    if not drawn.any_of:
+        return
+    goal = HoldGoal(drawn.keep, drawn.any_of)
+    best = bfs_hold(start, goal)
+    pairs = hold_plan(start, goal.keep, goal.any_of, width=width, max_depth=8, timeout_s=5.0)
+    if pairs is not None:
+        assert best is not None, "a plan for an unreachable held goal"
+        assert holds(replay(start, moves_of(start, pairs)), goal)  # legal moves, goal held
+        assert len(pairs) >= best
+    if width == 100000 and best is not None and best <= 8:
+        assert pairs is not None and len(pairs) == best
+
+
+def test_held_goal_misuse_and_absent_types():
+    start = TaskState.from_problem(problem(("main", "12./21.", "***/***")))
+    lay = start.layout
+    hole = lambda r, c: (r + 1) * lay.stride + c + 1  # noqa: E731
+    with pytest.raises(StateError, match="goal hole 0 is not a hole of the rack"):
+        hold_plan(start, {0: ord("1")}, ((hole(0, 2), ord("1")),), width=10, max_depth=4, timeout_s=1.0)
+    with pytest.raises(StateError, match="any_of must name"):
+        hold_plan(start, {}, (), width=10, max_depth=4, timeout_s=1.0)
+    assert hold_plan(start, {}, ((hole(0, 2), ord("7")),), width=10, max_depth=4, timeout_s=1.0) is None
+    assert hold_plan(start, {hole(0, 0): ord("7")}, ((hole(0, 2), ord("1")),), width=10, max_depth=4,
+                     timeout_s=1.0) is None
+    # already held: no moves; the 2 at (0,1) to (0,0) while a 1 ends at (1,2): two moves (as SAT's test)
+    assert hold_plan(start, {hole(0, 0): ord("1")}, ((hole(0, 1), ord("2")),), width=10, max_depth=4,
+                     timeout_s=1.0) == []
+    pairs = hold_plan(start, {hole(0, 0): ord("2")}, ((hole(1, 2), ord("1")),), width=1000, max_depth=4,
+                      timeout_s=1.0)
+    assert pairs is not None and len(pairs) == 2

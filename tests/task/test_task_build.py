@@ -19,7 +19,7 @@ from tube_common.plan import HoleRef
 from tube_planner_daemon.task.state import _bits
 
 # bench/task_planner.py, seed 3, 40 tubes, instance 5 (alternating columns, 4 types, 39 tubes):
-# the climbs get stuck; building finds a plan in its second attempt
+# the climbs get stuck; building finds a plan in its third attempt with 20000 SAT conflicts per sub-goal
 RACK_40 = (
     "main",
     "133312443./411.12.31./2..2.22434/.434431323/22422.14..",
@@ -64,10 +64,12 @@ def test_unknown_sweep_is_misuse():
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-@given(small_problems(max_rows=3, max_cols=4), st.integers(0, 2), st.sampled_from(SWEEPS))
-def test_an_attempt_that_says_solved_reaches_the_goal_by_legal_moves(p, seed, sweep):
+@given(small_problems(max_rows=3, max_cols=4), st.integers(0, 2), st.sampled_from(SWEEPS),
+       st.sampled_from([None, 0, 1, 1000]))
+def test_an_attempt_that_says_solved_reaches_the_goal_by_legal_moves(p, seed, sweep, hold_width):
+    # hold_width: sub-goals by SAT alone (0), the beam first (1, 1000), or as the seed says (None)
     start = TaskState.from_problem(p)
-    pairs, outcome = build_attempt(start, seed, sweep, deadline=time.monotonic() + 20)
+    pairs, outcome = build_attempt(start, seed, sweep, deadline=time.monotonic() + 20, hold_width=hold_width)
     end = replay(start, moves_of(start, pairs))  # every move legal, solved or not
     assert end.is_solved() == (outcome == "solved")
 
@@ -76,7 +78,9 @@ def test_building_plans_a_crowded_rack_the_climbs_cannot():
     start = TaskState.from_problem(problem(RACK_40))
     assert start.occupancy.bit_count() == 39 and start.misplaced() == 25
     log = []
-    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30,
+    # sub-goals by a conflict budget, not 1.5 s each: under load every attempt stopped undecided
+    # (27 attempts in 120 s beside an end-to-end test, 2026-12-22); with it 22 s there
+    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, query_conflicts=20000,
                              log=lambda *entry: log.append(entry))
     assert pairs is not None
     assert replay(start, moves_of(start, pairs)).is_solved()
@@ -90,6 +94,10 @@ def test_an_attempt_stops_at_a_sub_goal_it_cannot_decide_in_time():
     pairs, outcome = build_attempt(start, 0, "down", deadline=time.monotonic() + 20, query_s=0.0)
     assert outcome.startswith("a sub-goal undecided within 0 s, 25 misplaced")  # no SAT answer in 0 s: stops
     replay(start, moves_of(start, pairs))  # what it did before that is legal
+    # the same with a budget in solver conflicts instead of seconds
+    pairs, outcome = build_attempt(start, 0, "down", deadline=time.monotonic() + 20, query_conflicts=0)
+    assert outcome.startswith("a sub-goal undecided within 0 conflicts, 25 misplaced")
+    replay(start, moves_of(start, pairs))
     # round 12's way (the fewest moves within every horizon, no cap) gets past that sub-goal
     pairs, outcome = build_attempt(start, 0, "down", deadline=time.monotonic() + 20,
                                    horizons=(6, 9, 12, 14), fewest_within=14, query_s=float("inf"))
@@ -102,8 +110,13 @@ def test_fast_mode_plans_the_crowded_rack_by_building(monkeypatch):
     monkeypatch.setattr(search, "_BUILD_ATTEMPT_S", 30.0)
     p = problem(RACK_40)
     start = TaskState.from_problem(p)
+    events = []  # which ran first: a hill-climb or stage 2a (climbs may run later, e.g. in escapes)
+    climb, built = search._hill_climb, search._built_plan
+    monkeypatch.setattr(search, "_hill_climb", lambda *a, **k: events.append("climb") or climb(*a, **k))
+    monkeypatch.setattr(search, "_built_plan", lambda *a, **k: events.append("build") or built(*a, **k))
     res = plan_task(p, timeout_s=40)
     assert res.status is TaskStatus.SOLVED
+    assert events[:1] == ["build"]  # 39 of 40 holes full, no plan from the beam: stage 2a at once (round 17)
     assert replay(start, res.moves).is_solved()
     assert res.n_moves > 2 * res.lower_bound  # long, as building plans are
     # without the stage 10 s end in a timeout (300 s did too, docs/task_planner.md round 8)

@@ -255,6 +255,7 @@ def test_refine_shortens_the_plan_and_keeps_it_valid(monkeypatch):
     start = TaskState.from_problem(p)
     monkeypatch.setattr(search, "_FOCUSED_SHARE", 0.0)  # the climbs' plan, not the focused search's ...
     monkeypatch.setattr(search, "_BEAM_RUNS_SPARSE", ())  # ... nor the compiled beam's (round 16)
+    monkeypatch.setattr(search, "_REFINE_FACTOR", 2.0)  # the refinement is off by default (round 17)
     refined = plan_task(p, timeout_s=60)
     with monkeypatch.context() as mp:
         mp.setattr(search, "_REFINE_MIN", 0)

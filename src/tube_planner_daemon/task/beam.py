@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from numba import int64, njit, uint64
@@ -35,7 +35,9 @@ from numba import int64, njit, uint64
 from tube_common.errors import StateError
 from tube_planner_daemon.task.state import TaskState
 
-__all__ = ["BeamOutcome", "beam_plan", "beam_search", "beam_supported", "warm_up"]
+__all__ = ["BeamOutcome", "beam_plan", "beam_search", "beam_supported", "hold_plan", "warm_up"]
+
+_EMPTY_B = ord(".")
 
 def masks(R, C):
     """The board constants of an ``R`` x ``C`` rack for :func:`acc`: every hole, the row stride,
@@ -167,11 +169,67 @@ def guide(ch, n, A, occ, ALL, C, top, bot, left, right):
     return mis, g
 
 
+@njit(cache=True, inline="always")
+def hold_guide(ch, n, L, Wm, occ, ALL, C, top, bot, left, right):
+    """For a *held* goal (:func:`hold_plan`; ``L[k]``: holes that must end holding type ``k``,
+    ``Wm[k]``: holes of which one must end holding type ``k``): the guide of state ``ch[n]`` and
+    how many of those holes it lacks (the locked holes not holding their type, plus 1 if no wanted
+    hole holds its). Per lacking hole: 1, 1 more if it is full (the tube must leave first), 1 more
+    if its filter patterns are closed; per type with a lacking hole: 0 / 1 / 2 as a tube of it that
+    is free to leave can be picked now / once the pickable tubes are gone / neither."""
+    K = ch.shape[1]
+    a0 = acc(occ, ALL, C, top, bot, left, right)
+    pick0 = occ & a0
+    a1 = acc(occ & ~pick0, ALL, C, top, bot, left, right)
+    met = False
+    for k in range(K):
+        if ch[n, k] & Wm[k]:
+            met = True
+    lack = 0
+    g = 0
+    best_w = 1 << 20
+    for k in range(K):
+        need = L[k] & ~ch[n, k]
+        free_k = ch[n, k] & ~L[k]
+        src = 0 if free_k & pick0 else (1 if free_k & a1 else 2)
+        if need:
+            c = popcount(need)
+            lack += c
+            g += c + popcount(need & occ) + popcount(need & ~a0) + src
+        if not met:
+            wk = Wm[k] & ~ch[n, k]
+            while wk:
+                h = lowbit_index(wk)
+                hb = uint64(1) << uint64(h)
+                wk &= ~hb
+                cost = 1 + (1 if hb & occ else 0) + (0 if hb & a0 else 1) + src
+                if cost < best_w:
+                    best_w = cost
+    if not met:
+        lack += 1
+        g += best_w
+    return lack, g
+
+
 @njit(cache=True)
 def expand(beam, A, ALL, C, top, bot, left, right, table, layer_table, cap):
     """Every child of every state of ``beam`` not in ``table`` (the states kept so far), each once:
     the children's boards, fingerprints, parents, moves, guides and misplaced counts.
     ``layer_table`` must be empty; it is empty again on return."""
+    return children(beam, A, A, False, ALL, C, top, bot, left, right, table, layer_table, cap)
+
+
+@njit(cache=True)
+def expand_hold(beam, L, Wm, ALL, C, top, bot, left, right, table, layer_table, cap):
+    """:func:`expand` for a held goal (:func:`hold_guide`): the last array counts the holes lacking."""
+    return children(beam, L, Wm, True, ALL, C, top, bot, left, right, table, layer_table, cap)
+
+
+@njit(cache=True)
+def children(beam, A, Wm, hold, ALL, C, top, bot, left, right, table, layer_table, cap):
+    """:func:`expand` (``hold`` False: the problem's goal, ``A[k]`` the holes admitting type ``k``)
+    and :func:`expand_hold` (``hold`` True: ``A`` and ``Wm`` are ``L`` and ``Wm`` of
+    :func:`hold_guide`)."""
     nbeam, K = beam.shape
     ch = np.empty((cap, K), np.uint64)
     hs = np.empty(cap, np.uint64)
@@ -211,7 +269,10 @@ def expand(beam, A, ALL, C, top, bot, left, right, table, layer_table, cap):
                 h |= uint64(1)
                 if seen(table, h) or not visit(layer_table, h):
                     continue
-                mis, g = guide(ch, n, A, occ_s | db, ALL, C, top, bot, left, right)
+                if hold:
+                    mis, g = hold_guide(ch, n, A, Wm, occ_s | db, ALL, C, top, bot, left, right)
+                else:
+                    mis, g = guide(ch, n, A, occ_s | db, ALL, C, top, bot, left, right)
                 hs[n] = h
                 par[n] = i
                 mv[n, 0] = s
@@ -316,12 +377,56 @@ def beam_search(start: TaskState, *, width: int, timeout_s: float, seed: int = 0
     rows = start.to_rows()[lay.names[0]]
     plan, near, near_m = _search(rows, lay.goals[0], width, max_depth, seed, timeout_s, keep=keep, stall=stall,
                                  poll=poll)
+    if plan is not None:
+        return BeamOutcome(_padded(lay, plan))
+    return BeamOutcome(None, tuple(_padded(lay, m) for m in near), near_m)
+
+
+def _padded(lay, moves: list[tuple[tuple[int, int], tuple[int, int]]]) -> Pairs:
+    """``((row, col), (row, col))`` moves on the layout's only rack as padded ``(source, destination)`` pairs."""
     base, stride = lay.bases[0], lay.stride
     pad = lambda rc: base + (rc[0] + 1) * stride + rc[1] + 1  # noqa: E731
-    padded = lambda moves: [(pad(s), pad(d)) for s, d in moves]  # noqa: E731
-    if plan is not None:
-        return BeamOutcome(padded(plan))
-    return BeamOutcome(None, tuple(padded(m) for m in near), near_m)
+    return [(pad(s), pad(d)) for s, d in moves]
+
+
+def hold_plan(start: TaskState, keep: Mapping[int, int], any_of: Sequence[tuple[int, int]], *, width: int,
+              max_depth: int, timeout_s: float, seed: int = 0) -> Pairs | None:
+    """Moves (padded ``(source, destination)`` pairs) after which every hole of ``keep`` holds
+    its type and at least one ``(hole, type)`` of ``any_of`` holds (padded holes, type bytes):
+    :class:`.sat.HoldGoal`'s goal with ``keep`` and ``any_of`` only, as :mod:`.build` asks it, by
+    the beam with :func:`hold_guide` (round 17). None: not found within ``max_depth`` layers or
+    ``timeout_s`` (that proves nothing), or a type that has no tube. ``start`` must pass
+    :func:`beam_supported`."""
+    lay = start.layout
+    if not beam_supported(start):
+        raise StateError("hold_plan: one rack of at most 64 holes only")
+    if not any_of:
+        raise StateError("hold_plan: any_of must name at least one (hole, type)")
+    if not _loaded:
+        warm_up()
+    (R, C), base, stride = lay.shapes[0], lay.bases[0], lay.stride
+    bit = lambda p: ((p - base) // stride - 1) * C + (p - base) % stride - 1  # noqa: E731
+    types = sorted({b for b in start.cells if b != _EMPTY_B})
+    K = len(types)
+    T0, L, Wm = (np.zeros(K, np.uint64) for _ in range(3))
+    for p in range(len(start.cells)):
+        b = start.cells[p]
+        if lay.holes[p] is not None and b != _EMPTY_B:
+            T0[types.index(b)] |= np.uint64(1 << bit(p))
+    for masks_, holes in ((L, keep.items()), (Wm, any_of)):
+        for p, t in holes:
+            if not 0 <= p < len(lay.holes) or lay.holes[p] is None:
+                raise StateError(f"hold_plan: goal hole {p} is not a hole of the rack")
+            if t in types:
+                masks_[types.index(t)] |= np.uint64(1 << bit(p))
+            elif masks_ is L:
+                return None  # no tube of that type to keep there
+    if not Wm.any():
+        return None  # no tube of any wanted type
+    if all(int(T0[k]) & int(L[k]) == int(L[k]) for k in range(K)) and any(int(T0[k]) & int(Wm[k]) for k in range(K)):
+        return []
+    plan, _, _ = _layers(T0, L, Wm, True, R, C, width, max_depth, seed, timeout_s)
+    return None if plan is None else _padded(lay, plan)
 
 
 def _moves_to(layers: list, j: int, mv: np.ndarray, par: np.ndarray, C: int) -> list[tuple[tuple[int, int], tuple[int, int]]]:
@@ -340,7 +445,6 @@ def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, po
     """``(plan or None, moves to the nearest states, their misplaced count)``, moves as
     ((row, col), (row, col)) pairs."""
     R, C = len(rows), len(rows[0])
-    board = masks(R, C)
     types = sorted({ch for row in rows for ch in row if ch != "."})
     K = len(types)
     T0 = np.zeros(K, np.uint64)
@@ -355,6 +459,13 @@ def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, po
             for k, t in enumerate(types):
                 if g == "*" or g == t:
                     A[k] |= b
+    return _layers(T0, A, A, False, R, C, W, max_depth, seed, timeout_s, keep=keep, stall=stall, poll=poll)
+
+
+def _layers(T0, A, Wm, hold, R, C, W, max_depth, seed, timeout_s, *, keep=0, stall=None, poll=None):
+    """:func:`_search` on boards: ``T0[k]`` the holes of type ``k`` at the start, ``A`` and ``Wm``
+    as :func:`children` takes them."""
+    board = masks(R, C)
     deadline = time.monotonic() + timeout_s
     cap = W * 256
     table = np.zeros(1 << max(16, int(np.ceil(np.log2(W * max_depth + 1))) + 1), np.uint64)
@@ -365,7 +476,7 @@ def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, po
     nearest: list = []  # (score, depth, index, moves, parents) of the states with the fewest misplaced so far
     fewest, fewest_at = 1 << 30, 0
     for depth in range(max_depth):
-        ch, hs, par, mv, score, mis = expand(beam, A, *board, table, layer_table, cap)
+        ch, hs, par, mv, score, mis = children(beam, A, Wm, hold, *board, table, layer_table, cap)
         if ch.shape[0] == 0:
             break
         done = np.nonzero(mis == 0)[0]

@@ -24,6 +24,9 @@ This module chooses the end first and fills it in an order known to work:
    and one of the window's holes holds its own: the fewest within 6 moves, else any plan within
    14 (asked at once: a refutation of each bound up to 14 could take the attempt's whole time,
    round 13), within :data:`_QUERY_S`; the caller removes detours from the whole plan.
+   Attempts with odd seeds ask the compiled beam first (:func:`.beam.hold_plan`, round 17: the
+   same goal, several times faster where it finds a sub-plan, and other sub-plans than SAT's, so
+   that the attempts differ more).
    An attempt that stops before its time is up with at most :data:`_ENDGAME_LEFT` tubes
    misplaced asks SAT for the whole rest (the problem's own goal) within :data:`_ENDGAME_MOVES`
    moves.
@@ -62,6 +65,8 @@ SWEEPS = ("down", "up", "right", "left")  #: build directions, in the order atte
 _WINDOW = 5  #: lock candidates: the next this many holes of the build order that keep the rest buildable
 _HORIZONS = (6, 14)  #: SAT sub-goals: horizons tried in turn; within the first the fewest moves, ...
 _QUERY_S = 1.5  #: ... within the larger ones any plan (round 13), all within this many seconds per sub-goal
+_HOLD_WIDTH = 1000  #: sub-goals of attempts with odd seeds: the compiled beam of this width first (beam.hold_plan) ...
+_HOLD_ACCEPT = 6  #: ... whose sub-plans of at most this many moves are taken at once (else SAT within the first horizon; round 17)
 _MAX_MOVES = 400  #: an attempt stops beyond this many moves
 _ENDGAME_LEFT = 6  #: an attempt stopped with at most this many tubes misplaced asks SAT for the rest ...
 _ENDGAME_MOVES = 12  #: ... within this many moves
@@ -153,15 +158,27 @@ def final_with_order(start: TaskState, seed: int, sweep: str,
 
 def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, window: int = _WINDOW,
                   horizons: tuple[int, ...] = _HORIZONS, fewest_within: int | None = None,
-                  query_s: float = _QUERY_S) -> tuple[Pairs, str]:
+                  query_s: float = _QUERY_S, hold_width: int | None = None,
+                  query_conflicts: int | None = None) -> tuple[Pairs, str]:
     """One attempt (steps 1-3 of the module docstring): ``(moves as padded (src, dst), outcome)``;
     the outcome is ``"solved"`` when the moves reach the goal, else why the attempt stopped.
     Sub-goals: the fewest moves within every horizon up to ``fewest_within`` (default: the first
     horizon), any plan within each larger one, at most ``query_s`` per sub-goal; round 12's
-    search is ``horizons=(6, 9, 12, 14), fewest_within=14, query_s=inf``."""
+    search is ``horizons=(6, 9, 12, 14), fewest_within=14, query_s=inf``. With ``hold_width``
+    (None: :data:`_HOLD_WIDTH` on odd seeds, else 0; only on one rack of at most 64 holes) the
+    compiled beam of that width looks first (:func:`.beam.hold_plan`, up to the last horizon); its
+    sub-plan is taken if it has at most :data:`_HOLD_ACCEPT` moves, or if SAT finds none within
+    the first horizon (round 17). With ``query_conflicts`` each sub-goal's SAT questions get that
+    many solver conflicts in all instead of ``query_s`` (only ``deadline`` bounds them in time), so
+    that the attempt does not depend on the machine's speed or load while its deadline holds."""
+    from tube_planner_daemon.task.beam import beam_supported, hold_plan
     from tube_planner_daemon.task.sat import HoldGoal, SatPlanner  # pysat is loaded only when needed
 
     lay = start.layout
+    if hold_width is None:
+        hold_width = _HOLD_WIDTH if seed % 2 == 1 else 0
+    if not beam_supported(start):
+        hold_width = 0
     fewest = horizons[0] if fewest_within is None else fewest_within
     chosen = final_with_order(start, seed, sweep)
     if chosen is None:
@@ -205,14 +222,25 @@ def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, w
             found = None
             low = 1
             undecided = False
-            query_end = min(deadline, time.monotonic() + query_s)
-            for horizon in horizons:
+            query_end = deadline if query_conflicts is not None else min(deadline, time.monotonic() + query_s)
+            conflicts_left = query_conflicts
+            if hold_width:
+                # the compiled beam first (round 17): 5-30 ms where SAT takes 40-130 ms on a 40-tube rack
+                found = hold_plan(TaskState(lay, bytes(cells)), locked, want, width=hold_width,
+                                  max_depth=horizons[-1], timeout_s=max(0.0, query_end - time.monotonic()),
+                                  seed=seed)
+            spare = None
+            if found is not None and len(found) > _HOLD_ACCEPT:
+                spare, found = found, None  # SAT may find fewer moves within the first horizon
+            for horizon in (horizons if spare is None else horizons[:1]) if found is None else ():
                 # up to ``fewest`` every smaller bound refuted first (the fewest moves); beyond it
                 # any plan within the horizon, which is often found long before a refutation
                 bounds = range(low, horizon + 1) if horizon <= fewest else (horizon,)
                 with SatPlanner(TaskState(lay, bytes(cells)), horizon, goal=HoldGoal(dict(locked), want)) as sat:
                     for moves in bounds:
-                        answer = sat.plan_within(moves, deadline=query_end)
+                        answer = sat.plan_within(moves, deadline=query_end, max_conflicts=conflicts_left)
+                        if conflicts_left is not None:
+                            conflicts_left = max(0, conflicts_left - answer.conflicts)
                         if not answer.exhausted:
                             found = answer.pairs
                             undecided = found is None
@@ -220,11 +248,14 @@ def build_attempt(start: TaskState, seed: int, sweep: str, *, deadline: float, w
                 low = horizon + 1
                 if found is not None or undecided:
                     break
+            if found is None and spare is not None:
+                found = spare
             if found is None:
                 if time.monotonic() > deadline:
                     return pairs, f"out of time, {left} misplaced, {len(locked)} locked"
                 if undecided:
-                    why = f"a sub-goal undecided within {query_s:g} s, {left} misplaced, {len(locked)} locked"
+                    within = f"{query_s:g} s" if query_conflicts is None else f"{query_conflicts} conflicts"
+                    why = f"a sub-goal undecided within {within}, {left} misplaced, {len(locked)} locked"
                 else:
                     why = f"no sub-plan within {horizons[-1]} moves, {left} misplaced, {len(locked)} locked"
                 return _endgame(start, cells, pairs, why, deadline)

@@ -29,9 +29,10 @@ Two modes:
   stuck, plateaus are escaped by dig-out macro-moves (:mod:`.dig`) and bounded best-first
   searches; if those fail too, the focused search resumes where stage 0 stopped (stage 2b),
   and finally a complete weighted best-first search (``g + w * guide``) runs.
-  A plan longer than the admissible bound is then refined within a budget
-  (:func:`_refine`: re-climbs from mid-plan states, shorter suffixes spliced in), and a long
-  one polished by SAT over windows of the plan (:mod:`.polish`).
+  A plan longer than the admissible bound can then be refined within a budget
+  (:func:`_refine`: re-climbs from mid-plan states, shorter suffixes spliced in; off by default
+  since round 17, :data:`_REFINE_FACTOR`), and a long one is polished by SAT over windows of the
+  plan (:mod:`.polish`).
   ``optimal`` is reported only where proved: the plan is as short as the larger of ``h'``
   of the start and :func:`.bounds.plan_lower_bound`.
 
@@ -731,7 +732,9 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
     time in worker processes, until :data:`_BUILD_SHARE` of the time budget), from the start and
     from the beam's nearest states. On racks at least :data:`_BUILD_DENSITY` full (round 15) its
     attempts from the start begin in one worker process right after stage 0, while this process
-    runs the beam and the climbs; ``pools`` gets that pool (the caller stops it).
+    runs the beam; ``pools`` gets that pool (the caller stops it). There, if neither stage 0 nor
+    the beam planned, stages 1 and 2 are skipped (:data:`_CROWDED_CLIMBS`, round 17: the climbs
+    ended stuck and kept a core from building) and stage 2a begins at once with both workers.
     Then :func:`_climb_escaping` from the stuck state with the fewest misplaced tubes (then the
     smallest shortfall), within :data:`_ESCAPE_SHARE` of the time budget.
     The escapes try dig-out macro-moves first (:func:`_escape_by_digging`).
@@ -742,7 +745,7 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
     when at most :data:`_DIG_MAX` remain); it is complete, so exhausting it proves
     infeasibility.
     Last, a plan longer than the admissible bound is shortened (:func:`_shorten`) and
-    refined (:func:`_refine`) within its own budget; a spent budget there keeps the plan. A plan
+    refined (:func:`_refine`, if :data:`_REFINE_FACTOR` is above 0) within its own budget; a spent budget there keeps the plan. A plan
     still at least :data:`_POLISH_RATIO` times the bound or :data:`_POLISH_SLACK` moves above it,
     without weight-map records and without a budget in expansions, is polished by SAT over
     windows (:mod:`.polish`) within :data:`_POLISH_SHARE` of the time budget and
@@ -825,6 +828,7 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
         if pool is not None and have is None and near:
             # states 1-2 tubes from the goal are built from more often than those 3-5 away (round 15)
             m_near = TaskState(start.layout, replay_cells(start, near[0])[-1]).misplaced()
+            counts["best"] = min(counts["best"], m_near)  # for the reason of a timeout
             pool.add_origins(near, share=_NEAR_SHARE_CLOSE if m_near <= _NEAR_CLOSE else _NEAR_SHARE)
     if pool is not None and have is not None:
         pool.close()  # stage 2a will not run: a plan to beat exists (its workers would only take a core)
@@ -838,47 +842,51 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
     best: list[tuple[int, int]] | None = None
     # where hill-climbing got stuck with the fewest misplaced tubes: (m, prefix of moves, cells)
     stuck: list[tuple[int, list[tuple[int, int]], bytes]] = []
-    try:
-        first = counts["expanded"]
-        best = _hill_climb(start, exp, tick, counts, stuck=stuck, deep=False,
-                           max_moves=None if have is None else len(have) - 1)
-        if have is not None and (best is None or len(have) < len(best)):
-            best = have
-        # randomised restarts: keep the shortest plan; stop early once the bound is met
-        attempt = 0
-        # restarts may spend _RESTART_FACTOR times the expansions of the first climb (so that
-        # results do not depend on the machine's load), and at most _RESTART_SHARE of the time
-        restart_until = t1 + _RESTART_SHARE * left_s
-        restart_budget = counts["expanded"] + (counts["expanded"] - first) * _RESTART_FACTOR
-        while (
-            (best is None or len(best) > bound)
-            and attempt < _RESTARTS
-            and counts["expanded"] < restart_budget
-            and time.monotonic() < restart_until
-        ):
-            attempt += 1
-            plan = _hill_climb(
-                start, exp, tick, counts, rng=random.Random(attempt), noise=_NOISE,
-                beam=_RESTART_BEAM, max_depth=_RESTART_DEPTH,
-                max_moves=None if best is None else len(best) - 1, stuck=stuck, deep=False,
-            )
-            if plan is not None and (best is None or len(plan) < len(best)):
-                best = plan
-    except _Budget:
-        if have is not None and (best is None or len(have) < len(best)):
-            best = have
-        if best is None and not stuck:
-            return budget_result()
-    if best is None and stuck:
-        # every climb got stuck on a plateau: climb once more, with the guide counting the
-        # goal holes that can no longer be filled (fill.py) and digging deeper on plateaus
-        exp.fill_weight = _UNFILLABLE
+    # a crowded rack that neither stage 0 nor the beam planned: stage 2a at once, with both workers
+    # (the climbs below end stuck there and kept a core from building; round 17)
+    straight = pool is not None and not _CROWDED_CLIMBS
+    if not straight:
         try:
-            best = _hill_climb(start, exp, tick, counts, stuck=stuck, deep=True)
+            first = counts["expanded"]
+            best = _hill_climb(start, exp, tick, counts, stuck=stuck, deep=False,
+                               max_moves=None if have is None else len(have) - 1)
+            if have is not None and (best is None or len(have) < len(best)):
+                best = have
+            # randomised restarts: keep the shortest plan; stop early once the bound is met
+            attempt = 0
+            # restarts may spend _RESTART_FACTOR times the expansions of the first climb (so that
+            # results do not depend on the machine's load), and at most _RESTART_SHARE of the time
+            restart_until = t1 + _RESTART_SHARE * left_s
+            restart_budget = counts["expanded"] + (counts["expanded"] - first) * _RESTART_FACTOR
+            while (
+                (best is None or len(best) > bound)
+                and attempt < _RESTARTS
+                and counts["expanded"] < restart_budget
+                and time.monotonic() < restart_until
+            ):
+                attempt += 1
+                plan = _hill_climb(
+                    start, exp, tick, counts, rng=random.Random(attempt), noise=_NOISE,
+                    beam=_RESTART_BEAM, max_depth=_RESTART_DEPTH,
+                    max_moves=None if best is None else len(best) - 1, stuck=stuck, deep=False,
+                )
+                if plan is not None and (best is None or len(plan) < len(best)):
+                    best = plan
         except _Budget:
-            return budget_result()
-        exp.fill_weight = _UNFILLABLE if exp.use_wm else 0
-    if best is None and stuck and free and _crowded(start, _STUCK_BUILD_DENSITY):
+            if have is not None and (best is None or len(have) < len(best)):
+                best = have
+            if best is None and not stuck:
+                return budget_result()
+        if best is None and stuck:
+            # every climb got stuck on a plateau: climb once more, with the guide counting the
+            # goal holes that can no longer be filled (fill.py) and digging deeper on plateaus
+            exp.fill_weight = _UNFILLABLE
+            try:
+                best = _hill_climb(start, exp, tick, counts, stuck=stuck, deep=True)
+            except _Budget:
+                return budget_result()
+            exp.fill_weight = _UNFILLABLE if exp.use_wm else 0
+    if best is None and (stuck or straight) and free and _crowded(start, _STUCK_BUILD_DENSITY):
         # a crowded rack (build.py): fill a chosen final state hole by hole, within a share of the time
         best = _built_plan(start, exp, deadline=t1 + _BUILD_SHARE * left_s, origins=near, pool=pool, workers=workers)
         if best is None and beam:
@@ -957,6 +965,7 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
     return TaskPlanResult(TaskStatus.SOLVED, "", moves, len(moves), lb, proved, counts["expanded"], elapsed)
 
 
+_CROWDED_CLIMBS = False  #: whether the climbs run before stage 2a on crowded racks the beam did not plan (round 17: not)
 _BUILD_DENSITY = 0.75  #: crowded racks: at least this share of their holes full (the time is shared for stage 2a) ...
 _STUCK_BUILD_DENSITY = 0.7  #: ... build.py runs once every climb got stuck on racks at least this full (round 13) ...
 _BUILD_SHARE = 0.9  #: ... until this share of the time budget left after stage 0 (0.8 before round 13) ...
@@ -1527,7 +1536,11 @@ def _best_first(  # type: ignore[no-untyped-def]
     return None
 
 
-_REFINE_FACTOR = 2.0  #: refinement may spend this many times the expansions that found the plan
+#: refinement may spend this many times the expansions that found the plan: off since round 17
+#: (2.0 before; on the benchmark's one-rack racks of 20-35 tubes it shortened none of the 27 plans it
+#: ran on, at up to 0.46 s each, since the compiled beam runs at 30 tubes (round 16); the median
+#: ratios of every 25- to 35-tube row were the same without it, 3.29 against 3.27 at 40 tubes)
+_REFINE_FACTOR = 0.0
 _REFINE_MIN = 100  #: ... but at least this many expansions
 #: ... with weight-map records: off (re-plans of the combined planner must stay fast; at 0.5
 #: their median time per call was 2.5 times that without refinement)
