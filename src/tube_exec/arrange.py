@@ -195,7 +195,8 @@ _PICK_STEPS = frozenset({"open", "approach", "descend_pick", "grip"})
 _PLACE_STEPS = frozenset({"descend_place", "release"})
 #: Faults of a link or of the operator, not of the hole or the grasp: the planner's weight map
 #: learns nothing from them (a timeout on a loaded machine must not make a good grasp look bad).
-_NOT_RECORDED = frozenset({"cancelled", "egm_timeout", "egm_stale", "egm_session_lost", "gripper_heartbeat"})
+_NOT_RECORDED = frozenset({"cancelled", "egm_timeout", "egm_stale", "egm_session_lost", "gripper_heartbeat",
+                           "gripper_timeout"})
 #: Steps in free space, away from every hole: only a collision there says something about the move.
 _FREE_SPACE_STEPS = frozenset({"open", "approach"})
 

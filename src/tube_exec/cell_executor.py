@@ -215,8 +215,10 @@ class CellExecutor:
         if st.fault is not None:
             g.clear_fault()
         res = g.open(width_m)
+        if not res.ok:  # it may still hold the tube: a second attempt opens again before rising
+            return f"opening the {arm.value} gripper: {res.reason}"
         self.mx.holding[arm] = False
-        return "" if res.ok else f"opening the {arm.value} gripper: {res.reason}"
+        return ""
 
     def recover(self, timeout_s: float = 10.0, retry_s: float = 0.5) -> tuple[bool, str]:
         """Bring the robot to a known, safe state after a failed move (see the module docstring).

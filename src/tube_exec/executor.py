@@ -142,6 +142,11 @@ class MoveOutcome:
     holding: Mapping[Arm, bool] = field(default_factory=dict)
 
 
+#: Outcomes of a grip (tube_exec.gripper.GripperOutcome values) after which the fingers may be
+#: closed on the tube: no acknowledgement in time, a fault, the heartbeat lost during the command.
+_GRIP_UNKNOWN = frozenset({"gripper_timeout", "gripper_fault", "gripper_heartbeat"})
+
+
 class _Failure(Exception):
     """Internal: ends a move with a fault and/or a reason."""
 
@@ -381,18 +386,26 @@ class MoveExecutor:
         reason = "" if isinstance(res, bool) else str(getattr(res, "reason", ""))
         outcome = getattr(res, "outcome", None)
         outcome = getattr(outcome, "value", outcome)
-        if outcome in (FaultName.GRIPPER_FAULT.value, FaultName.GRIPPER_HEARTBEAT.value):
+        unknown = step.expect_object and outcome in _GRIP_UNKNOWN
+        if step.expect_object and not ok and (held or unknown):
+            # the fingers may be closed on the tube (an acknowledgement late or lost, a fault during
+            # the grip, something of another width): the recovery opens them where the tube stands
+            # before the arm rises (cell_executor.plan_retreat), so that it cannot carry the tube off
+            self.holding[arm] = True
+        if outcome in (FaultName.GRIPPER_FAULT.value, FaultName.GRIPPER_HEARTBEAT.value, FaultName.GRIPPER_TIMEOUT.value):
             name = FaultName(outcome)
-            cause = f"step {step.name}: {reason or name.value}"
+            maybe = "; the fingers may hold the tube" if self.holding[arm] and step.expect_object else ""
+            cause = f"step {step.name}: {reason or name.value}{maybe}"
             self.loop.raise_fault(arm, name, cause)
             raise _Failure(cause, self._wait_fault(arm))
-        if step.expect_object and not held:
+        if step.expect_object and not held and not unknown:
             self.holding[arm] = False
             cause = f"step {step.name}: the fingers closed without the tube ({reason or 'no object'})"
             self.loop.raise_fault(arm, FaultName.OBJECT_LOST, cause)
             raise _Failure(cause, self._wait_fault(arm))
         if not ok:
-            raise _Failure(f"step {step.name}: gripper {step.command} failed: {reason or outcome}")
+            maybe = "; the fingers may hold the tube" if self.holding[arm] and step.expect_object else ""
+            raise _Failure(f"step {step.name}: gripper {step.command} failed: {reason or outcome}{maybe}")
         if not step.expect_object and held:
             raise _Failure(f"step {step.name}: the gripper still holds an object")
         self.holding[arm] = step.expect_object

@@ -33,6 +33,7 @@ class FaultName(str, Enum):
     OBJECT_LOST = "object_lost"  # the fingers lost (or never got) the tube
     GRIPPER_HEARTBEAT = "gripper_heartbeat"  # the gripper's CAN heartbeat is missing
     GRIPPER_FAULT = "gripper_fault"  # the gripper reported a fault
+    GRIPPER_TIMEOUT = "gripper_timeout"  # a gripper command not acknowledged (or not done) in time
     START_STATE_MISMATCH = "start_state_mismatch"  # arm not at the plan's first point
 
 

@@ -541,7 +541,8 @@ class BridgeStats:
         rx_foreign: received frames that were not ours (other identifiers or not commands).
         rx_malformed: socketcand lines that were not valid commands.
         tx_frames: frames put on the bus.
-        dropped_silenced: frames not sent because the node was silenced.
+        dropped_silenced: frames not sent (and commands ignored) because the node was silenced,
+            or frames not sent because it was muted (:meth:`CanGripperBridge.mute_from_next`).
     """
 
     rx_commands: int
@@ -581,6 +582,9 @@ class CanGripperBridge:
         self._pending_silence: list[tuple[Arm, float | None]] = []
         self._pending_faults: list[tuple[Arm, int, int]] = []
         self._silenced_until_s = {arm: -math.inf for arm in Arm}
+        self._pending_mutes: list[tuple[Arm, int, float]] = []
+        self._mute_on: dict[Arm, tuple[int, float]] = {}  # arm -> (opcode, duration [s]) armed
+        self._muted_until_s = {arm: -math.inf for arm in Arm}
         self._now_s = 0.0
         self._rx_commands = self._rx_errors = self._rx_foreign = self._tx = self._dropped = 0
         self._closed = False
@@ -624,6 +628,17 @@ class CanGripperBridge:
             for a in [arm] if arm is not None else list(Arm):
                 self._pending_silence.append((a, duration_s))
 
+    def mute_from_next(self, opcode: int, duration_s: float, arm: Arm | None = None) -> None:
+        """From the next command ``opcode`` a gripper (or both) accepts on, its frames are lost
+        for ``duration_s`` [s of simulation time] while it still obeys: that command is carried
+        out, but its acknowledgement, status and heartbeats never reach the bus (a transmitter
+        or gateway that drops frames). One command per call."""
+        if not (math.isfinite(duration_s) and duration_s >= 0.0):
+            raise TubeError(f"mute duration {duration_s!r} s is not a finite number >= 0")
+        with self._lock:
+            for a in [arm] if arm is not None else list(Arm):
+                self._pending_mutes.append((a, int(opcode), float(duration_s)))
+
     def inject_fault(self, code: int, arm: Arm | None = None, detail: int = 0) -> None:
         """Latch fault ``code`` (1..255, see :class:`~tube_exec.gripper.codec.FaultCode`) on
         one gripper (or both) at the next tick: it sends a fault frame, holds its opening and
@@ -646,6 +661,9 @@ class CanGripperBridge:
         with self._lock:
             silences, self._pending_silence = self._pending_silence, []
             faults, self._pending_faults = self._pending_faults, []
+            mutes, self._pending_mutes = self._pending_mutes, []
+        for arm, opcode, duration in mutes:
+            self._mute_on[arm] = (opcode, duration)
         for arm, duration in silences:
             self._silenced_until_s[arm] = math.inf if duration is None else now + duration
         for arm, code, detail in faults:
@@ -667,9 +685,13 @@ class CanGripperBridge:
                 continue
             self._rx_commands += 1
             gripper.accept(frame, now, self._world)
+            armed = self._mute_on.get(gripper.arm)
+            if armed is not None and int(frame.opcode) == armed[0]:
+                del self._mute_on[gripper.arm]
+                self._muted_until_s[gripper.arm] = now + armed[1]
         for arm, gripper in self._grippers.items():
             frames = gripper.tick(now, self._world)
-            if now < self._silenced_until_s[arm]:
+            if now < self._silenced_until_s[arm] or now < self._muted_until_s[arm]:
                 self._dropped += len(frames)
                 continue
             for f in frames:

@@ -20,6 +20,9 @@ egm_loss    ``n`` (default 10) EGM datagrams are lost in both directions on the 
 egm_timeout the controller of the moving arm stops hearing the executive for ``duration_s``
             (1.5) ``delay_s`` (0.5) after the move starts: longer than the comm timeout.
 can_silence the gripper bus falls silent for ``duration_s`` (1.0), ``delay_s`` (0.3) after start.
+can_mute    from the next grip command of the move on, the grippers' frames are lost for
+            ``duration_s`` (1.0) while they still obey: the fingers close on the tube, the
+            acknowledgement never comes (the executive must not assume empty fingers).
 misdetect   the next ``scans`` (1) point clouds show a phantom tube cap of type ``type`` ('1')
             in an empty hole (seeded choice, or ``hole: [row, col]``) of rack ``rack``.
 ========== =================================================================================
@@ -40,7 +43,7 @@ from tube_common.plan import Arm
 
 __all__ = ["FAULT_KINDS", "FaultInjector", "FaultEvent", "parse_params"]
 
-FAULT_KINDS = ("overload", "slip", "rack_shift", "egm_loss", "egm_timeout", "can_silence", "misdetect")
+FAULT_KINDS = ("overload", "slip", "rack_shift", "egm_loss", "egm_timeout", "can_silence", "can_mute", "misdetect")
 
 _PARAMS: dict[str, dict[str, Any]] = {
     "overload": {"delay_s": 1.0, "arm": None},
@@ -49,6 +52,7 @@ _PARAMS: dict[str, dict[str, Any]] = {
     "egm_loss": {"n": 10, "delay_s": 0.5, "arm": None},
     "egm_timeout": {"duration_s": 1.5, "delay_s": 0.5, "arm": None},
     "can_silence": {"duration_s": 1.0, "delay_s": 0.3},
+    "can_mute": {"duration_s": 1.0},
     "misdetect": {"scans": 1, "type": "1", "rack": None, "hole": None, "seed": 0},
 }
 
@@ -264,6 +268,12 @@ class FaultInjector:
                 return False
             self._bridge.silence(float(p["duration_s"]))
             self._event(f.kind, t, f"gripper bus silent for {p['duration_s']} s")
+            return True
+        if f.kind == "can_mute":
+            from tube_exec.gripper.codec import Opcode
+
+            self._bridge.mute_from_next(Opcode.GRIP, float(p["duration_s"]))
+            self._event(f.kind, t, f"gripper frames lost for {p['duration_s']} s from the next grip command on")
             return True
         if f.kind == "misdetect":
             if self._phantom is None:

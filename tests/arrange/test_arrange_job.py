@@ -21,6 +21,7 @@ from tube_exec.arrange import (
     StepOutcome,
     apply_move,
     goal_met,
+    held_against_the_move,
     move_outcome,
 )
 from tube_exec.tube_log import TubeLog, read_log
@@ -227,6 +228,18 @@ def test_a_fault_in_free_space_is_held_against_the_pick_only_if_the_arm_hit_some
 ])
 def test_the_log_says_where_the_tube_was_when_a_move_failed(fault, step, outcome, failure):
     assert move_outcome(fault, step) == (outcome, failure)
+
+
+@pytest.mark.parametrize("fault, step, recorded", [
+    ("gripper_timeout", "grip", False),  # a late acknowledgement says nothing about the hole or the grasp
+    ("gripper_heartbeat", "grip", False),
+    ("egm_timeout", "descend_pick", False),
+    ("object_lost", "grip", True),
+    ("tracking_error", "approach", False),
+    ("motor_supervision", "approach", True),
+])
+def test_only_faults_that_say_something_about_the_move_reach_the_weight_map(fault, step, recorded):
+    assert held_against_the_move(fault, step) is recorded
 
 
 def test_a_tube_released_before_the_fault_counts_as_moved(tmp_path):

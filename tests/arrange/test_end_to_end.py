@@ -115,6 +115,23 @@ def test_action_cancel_stops_safely_and_loses_no_tube(cell):
     assert tubes_accounted(truth) == N_TUBES and not truth["loose_tubes"], truth
 
 
+def test_a_grip_whose_acknowledgement_is_lost_lets_go_before_rising(cell):
+    """can_mute: the fingers close on the tube but no gripper frame arrives for 1 s (CI,
+    2026-12-22: acknowledgements late on a loaded machine; the arm rose as if empty-handed,
+    carried the tube off and the job stopped with 3 of 4 tubes seen). Recovery must open the
+    fingers in the source hole, then rise; the job then arranges the rack."""
+    inj = cell.rosservice("/yumi_sim/inject_fault", "{kind: can_mute, at_move: 0, params_yaml: ''}")
+    assert inj["ok"], inj["message"]
+    res = cell.rosservice("/tube_exec/arrange", f"{{goal_pattern: {GOAL}}}")
+    truth = cell.ground_truth()
+    assert tubes_accounted(truth) == N_TUBES and not truth["loose_tubes"], truth
+    log = [json.loads(line) for line in cell.tube_log.read_text().splitlines()]
+    first = next(r for r in log if r["record"] == "move")
+    assert first["outcome"] == "failed_before_pick" and first["cause"].startswith("step grip"), first
+    assert res["success"], res["message"]
+    assert goal_met(truth, GOAL_ROWS), truth
+
+
 @pytest.mark.parametrize(
     "kind, at_move, params, fault",
     [

@@ -15,7 +15,7 @@ def test_every_kind_has_defaults(kind):
 @pytest.mark.parametrize(
     "kind, params, message",
     [
-        ("melt", "", "unknown fault kind 'melt'; kinds: overload, slip, rack_shift, egm_loss, egm_timeout, can_silence, misdetect"),
+        ("melt", "", "unknown fault kind 'melt'; kinds: overload, slip, rack_shift, egm_loss, egm_timeout, can_silence, can_mute, misdetect"),
         ("overload", "{speed: 3}", "overload has no parameter 'speed'; parameters: arm, delay_s"),
         ("overload", "{delay_s: -1}", "overload.delay_s must be >= 0, got -1"),
         ("overload", "{arm: middle}", "overload.arm must be left or right, got 'middle'"),

@@ -98,6 +98,14 @@ def test_holding_at_release_lets_go():
     assert isinstance(acts[0], OpenGripper) and dist(acts[-1].waypoints_rad[-1], DST_TOP) < 1e-9
 
 
+def test_a_grip_of_unknown_outcome_opens_in_the_source_hole_before_rising():
+    """The CI failure of 2026-12-22: the grip's acknowledgement came late, the arm rose without
+    opening and carried the tube off (the executor now keeps ``holding`` for such a grip)."""
+    acts = plan("grip", True, SRC_SEAT)
+    assert [type(a) for a in acts] == [OpenGripper, RetreatPath]
+    assert acts[1].waypoints_rad[0] == SRC_SEAT and dist(acts[1].waypoints_rad[-1], SRC_TOP) < 1e-9
+
+
 @pytest.mark.parametrize("step, at", [("lift", q(0.0, 0.04)), ("transit", q(0.15, 0.2))])
 def test_holding_on_the_way_goes_back_to_the_source(step, at):
     acts = plan(step, True, at)

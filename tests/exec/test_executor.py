@@ -146,6 +146,42 @@ def test_grip_on_nothing_is_object_lost(env):
     assert out.fault.name is FaultName.OBJECT_LOST and "without the tube" in out.fault.cause
 
 
+@dataclass(frozen=True)
+class Outcome:
+    value: str
+
+
+@dataclass(frozen=True)
+class OutcomeResult:
+    ok: bool
+    object_held: bool
+    reason: str
+    outcome: Outcome
+
+
+@pytest.mark.parametrize("result, fault", [
+    (OutcomeResult(False, False, "right gripper: grip not acknowledged within 0.4 s", Outcome("gripper_timeout")),
+     FaultName.GRIPPER_TIMEOUT),
+    (OutcomeResult(False, False, "right gripper: heartbeat missing", Outcome("gripper_heartbeat")),
+     FaultName.GRIPPER_HEARTBEAT),
+    (OutcomeResult(False, True, "right gripper: holding 9.0 mm, expected 16.0 mm", Outcome("unexpected_width")), None),
+    (OutcomeResult(False, False, "right gripper: closed on nothing", Outcome("no_object")), FaultName.OBJECT_LOST),
+])
+def test_a_grip_that_may_have_closed_on_the_tube_keeps_it_held(env, result, fault):
+    # a late acknowledgement is no proof of empty fingers: the recovery must open them before rising
+    rig, run, ex, grippers, faults = env
+    grippers[ARM].grip = lambda width_m, force_n: result
+    out = ex.execute(_plan())
+    assert not out.success and out.failed_step == "grip"
+    assert (out.fault.name if out.fault is not None else None) is fault
+    lost = fault is FaultName.OBJECT_LOST
+    assert out.holding[ARM] is (not lost)
+    if lost:
+        assert "without the tube" in out.fault.cause
+    else:
+        assert result.reason in out.reason and "may hold the tube" in out.reason
+
+
 def test_tube_lost_in_transit_stops_the_arm(env):
     rig, run, ex, grippers, faults = env
     g = grippers[ARM]

@@ -156,6 +156,28 @@ def test_silence_during_a_command_ends_the_wait_with_heartbeat(cell):
     assert g.status().fault == FAULT_HEARTBEAT
 
 
+def test_a_muted_gripper_obeys_the_grip_whose_acknowledgement_is_lost(cell):
+    # can_mute (fault injection): the grip is carried out, no frame reaches the bus for a while;
+    # a client that took the missing acknowledgement for empty fingers would lift the tube away
+    g = cell.grippers[Arm.RIGHT]
+    cell.loop.call(lambda: cell.world.place_tube(Arm.RIGHT, "blue_1", 0.016))
+    cell.bridge.mute_from_next(3, 2.0, Arm.RIGHT)  # Opcode.GRIP, for 2 s
+    assert g.open(0.03).ok  # other commands are not muted
+    res = g.grip(0.016, 10.0)
+    assert res.outcome in (GripperOutcome.TIMEOUT, GripperOutcome.HEARTBEAT) and not res.object_held
+    assert cell.world.held_tube(Arm.RIGHT) == "blue_1"  # it obeyed all the same
+    assert cell.bridge.stats().dropped_silenced > 0
+    deadline = time.monotonic() + WAIT_S
+    while (g.status().heartbeat_age_s > 0.2 or not g.status().object_held) and time.monotonic() < deadline:
+        time.sleep(0.01)  # frames again after the mute: the status says what the fingers hold
+    assert g.status().object_held
+    if g.status().fault is not None:
+        assert g.clear_fault().ok
+    assert g.open(0.03).ok and cell.world.held_tube(Arm.RIGHT) is None
+    with pytest.raises(Exception, match="mute duration"):
+        cell.bridge.mute_from_next(3, -1.0)
+
+
 def test_fault_frame_is_detected_by_name_with_its_code(cell):
     g = cell.grippers[Arm.RIGHT]
     cell.loop.call(lambda: cell.world.place_tube(Arm.RIGHT, "blue_1", 0.016))
