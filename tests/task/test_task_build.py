@@ -106,8 +106,9 @@ def test_an_attempt_stops_at_a_sub_goal_it_cannot_decide_in_time():
 
 
 def test_fast_mode_plans_the_crowded_rack_by_building(monkeypatch):
-    # generous attempts and budget, so the machine's load does not decide the outcome
+    # generous attempts and budget, sub-goals by SAT conflicts: the machine's load does not decide
     monkeypatch.setattr(search, "_BUILD_ATTEMPT_S", 30.0)
+    monkeypatch.setattr(search, "_BUILD_ATTEMPT_KW", {"query_conflicts": 20000})
     p = problem(RACK_40)
     start = TaskState.from_problem(p)
     events = []  # which ran first: a hill-climb or stage 2a (climbs may run later, e.g. in escapes)
@@ -146,7 +147,7 @@ def _workers_alive() -> list[int]:
 def test_attempts_in_worker_processes_plan_the_crowded_rack_and_stop_the_workers():
     start = TaskState.from_problem(problem(RACK_40))
     log = []
-    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, workers=2,
+    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, workers=2, query_conflicts=20000,
                              log=lambda *entry: log.append(entry))
     assert pairs is not None
     assert replay(start, moves_of(start, pairs)).is_solved()
@@ -165,7 +166,7 @@ def test_workers_that_cannot_run_leave_the_attempts_to_this_process(monkeypatch)
     monkeypatch.setattr(build, "_WORKER_ARGS", ("-c", "import sys; sys.exit(3)"))  # dies at once
     start = TaskState.from_problem(problem(RACK_40))
     log = []
-    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, workers=2,
+    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, workers=2, query_conflicts=20000,
                              log=lambda *entry: log.append(entry))
     assert pairs is not None and replay(start, moves_of(start, pairs)).is_solved()
     # in this process, one after another from the first attempt on, as without workers
@@ -200,7 +201,7 @@ def test_the_attempt_of_a_worker_that_dies_goes_to_another(monkeypatch):
     monkeypatch.setattr(build._Worker, "__init__", first_one_dies)
     start = TaskState.from_problem(problem(RACK_40))
     log = []
-    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, workers=2,
+    pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, workers=2, query_conflicts=20000,
                              log=lambda *entry: log.append(entry))
     assert len(made) == 2
     assert pairs is not None and replay(start, moves_of(start, pairs)).is_solved()
@@ -258,7 +259,7 @@ def test_building_from_the_beams_nearest_state_plans_the_rack_the_beam_cannot_fi
         assert near.misplaced() == found.near_misplaced
     log = []
     pairs = plan_by_building(start, deadline=time.monotonic() + 120, attempt_s=30, origins=found.near,
-                             log=lambda *entry: log.append(entry))
+                             query_conflicts=20000, log=lambda *entry: log.append(entry))
     assert pairs is not None and replay(start, moves_of(start, pairs)).is_solved()
     solved_by = log[-1][0]
     assert log[-1][4] == "solved" and solved_by % 3 != 2  # an attempt from an origin ...
@@ -274,7 +275,7 @@ def test_a_pool_polled_from_this_process_takes_origins_and_grows():
 
     start = TaskState.from_problem(problem(RACK_40))
     log = []
-    pool = BuildPool(start, deadline=time.monotonic() + 120, attempt_s=30, workers=1,
+    pool = BuildPool(start, deadline=time.monotonic() + 120, attempt_s=30, workers=1, query_conflicts=20000,
                      log=lambda *entry: log.append(entry))
     try:
         assert len(_workers_alive()) == 1
@@ -300,13 +301,14 @@ def test_a_pool_polled_from_this_process_takes_origins_and_grows():
 
 
 @pytest.mark.parametrize("instance", [2, 8])
-def test_the_fast_mode_plans_crowded_benchmark_racks_and_leaves_no_worker(instance):
+def test_the_fast_mode_plans_crowded_benchmark_racks_and_leaves_no_worker(monkeypatch, instance):
     """40-tube benchmark racks: 2 is planned by building from the beam's nearest state (round 15;
     before it, not within 10 s, and building from the start alone fails on it), 8 by the beam;
     the attempts begun early are stopped either way. A generous budget: the machine's load must
     not decide the outcome (the 10 s figures are the benchmark's)."""
     from tests.task.bench_racks import single_racks
 
+    monkeypatch.setattr(search, "_BUILD_ATTEMPT_KW", {"query_conflicts": 20000})  # SAT sub-goals by conflicts
     p = single_racks(40)[instance]
     res = plan_task(p, timeout_s=30.0)
     assert res.status is TaskStatus.SOLVED, res.reason

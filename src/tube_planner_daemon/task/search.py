@@ -811,7 +811,7 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
         from tube_planner_daemon.task.build import BuildPool
 
         pool = BuildPool(start, deadline=t0 + _BUILD_SHARE * timeout_s, attempt_s=_BUILD_ATTEMPT_S,
-                         max_attempts=_BUILD_ATTEMPTS, workers=1)
+                         max_attempts=_BUILD_ATTEMPTS, workers=1, **_BUILD_ATTEMPT_KW)
         pools.append(pool)
     if beam and (have is None or len(have) > bound):
         # a single rack 55–90 % full (beam.py): the compiled beam's plan, for the stages below to beat
@@ -972,6 +972,9 @@ _BUILD_SHARE = 0.9  #: ... until this share of the time budget left after stage 
 _BUILD_ATTEMPT_S = 2.5  #: ... each attempt within this many seconds ...
 _BUILD_ATTEMPTS = 12  #: ... and at most this many attempts (three per sweep) ...
 _BUILD_WORKERS = 2  #: ... this many at once, each in a worker process (round 14; at most one per core)
+#: ... and these keyword arguments of :func:`.build.build_attempt` (tests: ``query_conflicts``, so
+#: that SAT sub-goals end by solver conflicts, not seconds, and the machine's load does not decide)
+_BUILD_ATTEMPT_KW: dict = {}  # type: ignore[type-arg]
 
 
 _BUFFER_TRIES = 12  #: buffer.py: plans built (sweeps in turn, then the next seed); the shortest is kept
@@ -1126,12 +1129,12 @@ def _built_plan(start: TaskState, exp: _Expander, *, deadline: float, origins: S
         pairs = pool.plan
         if pairs is None and pool.resume_at is not None:
             pairs = plan_by_building(start, deadline=pool.deadline, attempt_s=_BUILD_ATTEMPT_S,
-                                     max_attempts=_BUILD_ATTEMPTS, origins=pool.jobs.prefixes)
+                                     max_attempts=_BUILD_ATTEMPTS, origins=pool.jobs.prefixes, **_BUILD_ATTEMPT_KW)
     else:
         if deadline - time.monotonic() < 0.5:
             return None
         pairs = plan_by_building(start, deadline=deadline, attempt_s=_BUILD_ATTEMPT_S, max_attempts=_BUILD_ATTEMPTS,
-                                 workers=workers, origins=origins)
+                                 workers=workers, origins=origins, **_BUILD_ATTEMPT_KW)
     if pairs is not None and not _valid_plan(start, exp, pairs):
         raise TubeError("building a final state (build.py) gave a plan the simple filters reject")
     return pairs
