@@ -310,7 +310,7 @@ def test_the_fast_mode_plans_crowded_benchmark_racks_and_leaves_no_worker(monkey
 
     monkeypatch.setattr(search, "_BUILD_ATTEMPT_KW", {"query_conflicts": 20000})  # SAT sub-goals by conflicts
     p = single_racks(40)[instance]
-    res = plan_task(p, timeout_s=30.0)
+    res = plan_task(p, timeout_s=60.0)  # 30 s: instance 2 timed out beside two CPU hogs (1 tube left)
     assert res.status is TaskStatus.SOLVED, res.reason
     assert replay(TaskState.from_problem(p), res.moves).is_solved()
     assert _workers_alive() == []
