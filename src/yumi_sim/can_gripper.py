@@ -582,8 +582,8 @@ class CanGripperBridge:
         self._pending_silence: list[tuple[Arm, float | None]] = []
         self._pending_faults: list[tuple[Arm, int, int]] = []
         self._silenced_until_s = {arm: -math.inf for arm in Arm}
-        self._pending_mutes: list[tuple[Arm, int, float]] = []
-        self._mute_on: dict[Arm, tuple[int, float]] = {}  # arm -> (opcode, duration [s]) armed
+        self._pending_mutes: list[tuple[frozenset[Arm], int, float]] = []
+        self._mute_on: list[tuple[frozenset[Arm], int, float]] = []  # armed: (arms, opcode, duration [s])
         self._muted_until_s = {arm: -math.inf for arm in Arm}
         self._now_s = 0.0
         self._rx_commands = self._rx_errors = self._rx_foreign = self._tx = self._dropped = 0
@@ -629,15 +629,16 @@ class CanGripperBridge:
                 self._pending_silence.append((a, duration_s))
 
     def mute_from_next(self, opcode: int, duration_s: float, arm: Arm | None = None) -> None:
-        """From the next command ``opcode`` a gripper (or both) accepts on, its frames are lost
-        for ``duration_s`` [s of simulation time] while it still obeys: that command is carried
-        out, but its acknowledgement, status and heartbeats never reach the bus (a transmitter
-        or gateway that drops frames). One command per call."""
+        """From the next command ``opcode`` that ``arm``'s gripper (None: whichever of the two
+        gets one first) accepts on, that gripper's frames are lost for ``duration_s`` [s of
+        simulation time] while it still obeys: the command is carried out, but its
+        acknowledgement, status and heartbeats never reach the bus (a transmitter or gateway that
+        drops frames). One command per call."""
         if not (math.isfinite(duration_s) and duration_s >= 0.0):
             raise TubeError(f"mute duration {duration_s!r} s is not a finite number >= 0")
+        arms = frozenset(Arm) if arm is None else frozenset({arm})
         with self._lock:
-            for a in [arm] if arm is not None else list(Arm):
-                self._pending_mutes.append((a, int(opcode), float(duration_s)))
+            self._pending_mutes.append((arms, int(opcode), float(duration_s)))
 
     def inject_fault(self, code: int, arm: Arm | None = None, detail: int = 0) -> None:
         """Latch fault ``code`` (1..255, see :class:`~tube_exec.gripper.codec.FaultCode`) on
@@ -662,8 +663,7 @@ class CanGripperBridge:
             silences, self._pending_silence = self._pending_silence, []
             faults, self._pending_faults = self._pending_faults, []
             mutes, self._pending_mutes = self._pending_mutes, []
-        for arm, opcode, duration in mutes:
-            self._mute_on[arm] = (opcode, duration)
+        self._mute_on += mutes
         for arm, duration in silences:
             self._silenced_until_s[arm] = math.inf if duration is None else now + duration
         for arm, code, detail in faults:
@@ -685,10 +685,11 @@ class CanGripperBridge:
                 continue
             self._rx_commands += 1
             gripper.accept(frame, now, self._world)
-            armed = self._mute_on.get(gripper.arm)
-            if armed is not None and int(frame.opcode) == armed[0]:
-                del self._mute_on[gripper.arm]
-                self._muted_until_s[gripper.arm] = now + armed[1]
+            for k, (arms, opcode, duration) in enumerate(self._mute_on):
+                if gripper.arm in arms and int(frame.opcode) == opcode:
+                    del self._mute_on[k]
+                    self._muted_until_s[gripper.arm] = now + duration
+                    break
         for arm, gripper in self._grippers.items():
             frames = gripper.tick(now, self._world)
             if now < self._silenced_until_s[arm] or now < self._muted_until_s[arm]:

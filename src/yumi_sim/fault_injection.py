@@ -20,9 +20,10 @@ egm_loss    ``n`` (default 10) EGM datagrams are lost in both directions on the 
 egm_timeout the controller of the moving arm stops hearing the executive for ``duration_s``
             (1.5) ``delay_s`` (0.5) after the move starts: longer than the comm timeout.
 can_silence the gripper bus falls silent for ``duration_s`` (1.0), ``delay_s`` (0.3) after start.
-can_mute    from the next grip command of the move on, the grippers' frames are lost for
-            ``duration_s`` (1.0) while they still obey: the fingers close on the tube, the
-            acknowledgement never comes (the executive must not assume empty fingers).
+can_mute    from the next grip command of the move on (by ``arm``, default whichever grips first),
+            that gripper's frames are lost for ``duration_s`` (1.0) while it still obeys: the
+            fingers close on the tube, the acknowledgement never comes (the executive must not
+            assume empty fingers).
 misdetect   the next ``scans`` (1) point clouds show a phantom tube cap of type ``type`` ('1')
             in an empty hole (seeded choice, or ``hole: [row, col]``) of rack ``rack``.
 ========== =================================================================================
@@ -52,7 +53,7 @@ _PARAMS: dict[str, dict[str, Any]] = {
     "egm_loss": {"n": 10, "delay_s": 0.5, "arm": None},
     "egm_timeout": {"duration_s": 1.5, "delay_s": 0.5, "arm": None},
     "can_silence": {"duration_s": 1.0, "delay_s": 0.3},
-    "can_mute": {"duration_s": 1.0},
+    "can_mute": {"duration_s": 1.0, "arm": None},
     "misdetect": {"scans": 1, "type": "1", "rack": None, "hole": None, "seed": 0},
 }
 
@@ -272,8 +273,10 @@ class FaultInjector:
         if f.kind == "can_mute":
             from tube_exec.gripper.codec import Opcode
 
-            self._bridge.mute_from_next(Opcode.GRIP, float(p["duration_s"]))
-            self._event(f.kind, t, f"gripper frames lost for {p['duration_s']} s from the next grip command on")
+            arm = Arm(p["arm"]) if p.get("arm") else None
+            self._bridge.mute_from_next(Opcode.GRIP, float(p["duration_s"]), arm)
+            who = "either gripper's" if arm is None else f"the {arm.value} gripper's"
+            self._event(f.kind, t, f"{who} frames lost for {p['duration_s']} s from its next grip command on")
             return True
         if f.kind == "misdetect":
             if self._phantom is None:

@@ -176,6 +176,13 @@ def test_a_muted_gripper_obeys_the_grip_whose_acknowledgement_is_lost(cell):
     assert g.open(0.03).ok and cell.world.held_tube(Arm.RIGHT) is None
     with pytest.raises(Exception, match="mute duration"):
         cell.bridge.mute_from_next(3, -1.0)
+    # armed for either gripper: the first to grip is muted, the other is not (once per call)
+    cell.loop.call(lambda: cell.world.place_tube(Arm.RIGHT, "blue_1", 0.016))
+    left = cell.grippers[Arm.LEFT]
+    cell.loop.call(lambda: cell.world.place_tube(Arm.LEFT, "red_1", 0.016))
+    cell.bridge.mute_from_next(3, 2.0)
+    assert g.grip(0.016, 10.0).outcome in (GripperOutcome.TIMEOUT, GripperOutcome.HEARTBEAT)
+    assert left.grip(0.016, 10.0).ok
 
 
 def test_fault_frame_is_detected_by_name_with_its_code(cell):
