@@ -392,9 +392,9 @@ class MoveExecutor:
             # the grip, something of another width): the recovery opens them where the tube stands
             # before the arm rises (cell_executor.plan_retreat), so that it cannot carry the tube off
             self.holding[arm] = True
+        maybe = "; the fingers may hold the tube" if step.expect_object and self.holding[arm] else ""
         if outcome in (FaultName.GRIPPER_FAULT.value, FaultName.GRIPPER_HEARTBEAT.value, FaultName.GRIPPER_TIMEOUT.value):
             name = FaultName(outcome)
-            maybe = "; the fingers may hold the tube" if self.holding[arm] and step.expect_object else ""
             cause = f"step {step.name}: {reason or name.value}{maybe}"
             self.loop.raise_fault(arm, name, cause)
             raise _Failure(cause, self._wait_fault(arm))
@@ -404,7 +404,6 @@ class MoveExecutor:
             self.loop.raise_fault(arm, FaultName.OBJECT_LOST, cause)
             raise _Failure(cause, self._wait_fault(arm))
         if not ok:
-            maybe = "; the fingers may hold the tube" if self.holding[arm] and step.expect_object else ""
             raise _Failure(f"step {step.name}: gripper {step.command} failed: {reason or outcome}{maybe}")
         if not step.expect_object and held:
             raise _Failure(f"step {step.name}: the gripper still holds an object")

@@ -16,7 +16,7 @@ import time
 import pytest
 
 from tube_common.config import config_dir
-from tube_common.errors import ProtocolError, StateError
+from tube_common.errors import ProtocolError, StateError, TubeError
 from tube_common.plan import Arm
 from tube_exec.gripper import (
     FAULT_DEVICE,
@@ -26,7 +26,7 @@ from tube_exec.gripper import (
     GripperOutcome,
     load_gripper_config,
 )
-from tube_exec.gripper.codec import FaultCode
+from tube_exec.gripper.codec import FaultCode, Opcode
 from yumi_sim.can_gripper import CanGripperBridge, make_component
 
 from .fingers import CellLoop, KinematicFingers, relaxed_config
@@ -161,7 +161,7 @@ def test_a_muted_gripper_obeys_the_grip_whose_acknowledgement_is_lost(cell):
     # a client that took the missing acknowledgement for empty fingers would lift the tube away
     g = cell.grippers[Arm.RIGHT]
     cell.loop.call(lambda: cell.world.place_tube(Arm.RIGHT, "blue_1", 0.016))
-    cell.bridge.mute_from_next(3, 2.0, Arm.RIGHT)  # Opcode.GRIP, for 2 s
+    cell.bridge.mute_from_next(Opcode.GRIP, 2.0, Arm.RIGHT)
     assert g.open(0.03).ok  # other commands are not muted
     res = g.grip(0.016, 10.0)
     assert res.outcome in (GripperOutcome.TIMEOUT, GripperOutcome.HEARTBEAT) and not res.object_held
@@ -174,13 +174,13 @@ def test_a_muted_gripper_obeys_the_grip_whose_acknowledgement_is_lost(cell):
     if g.status().fault is not None:
         assert g.clear_fault().ok
     assert g.open(0.03).ok and cell.world.held_tube(Arm.RIGHT) is None
-    with pytest.raises(Exception, match="mute duration"):
-        cell.bridge.mute_from_next(3, -1.0)
+    with pytest.raises(TubeError, match="mute duration"):
+        cell.bridge.mute_from_next(Opcode.GRIP, -1.0)
     # armed for either gripper: the first to grip is muted, the other is not (once per call)
     cell.loop.call(lambda: cell.world.place_tube(Arm.RIGHT, "blue_1", 0.016))
     left = cell.grippers[Arm.LEFT]
     cell.loop.call(lambda: cell.world.place_tube(Arm.LEFT, "red_1", 0.016))
-    cell.bridge.mute_from_next(3, 2.0)
+    cell.bridge.mute_from_next(Opcode.GRIP, 2.0)
     assert g.grip(0.016, 10.0).outcome in (GripperOutcome.TIMEOUT, GripperOutcome.HEARTBEAT)
     assert left.grip(0.016, 10.0).ok
 
