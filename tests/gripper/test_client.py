@@ -289,3 +289,45 @@ def test_component_factory_serves_on_the_configured_port(tmp_path, monkeypatch):
                 g.shutdown()
     finally:
         bridge.close()
+
+
+def _short_ack(cell, ack_timeout_s: float) -> CanGripper:
+    """A second client for the right gripper with a short acknowledgement timeout (the watchdog
+    stays at the relaxed 1 s)."""
+    timing = dataclasses.replace(cell.config.timing, ack_timeout_s=ack_timeout_s)
+    g = CanGripper(dataclasses.replace(cell.config, timing=timing), Arm.RIGHT)
+    assert g.wait_ready(WAIT_S)
+    return g
+
+
+def test_a_stalled_link_is_waited_for_not_taken_for_a_lost_command(cell):
+    # no frame at all for longer than the acknowledgement timeout (a loaded machine stalls the
+    # gripper side or this process for 0.4-0.5 s at times) but shorter than the heartbeat watchdog:
+    # the acknowledgement comes with the first frames after the stall, and the command is done
+    g = _short_ack(cell, 0.1)
+    try:
+        cell.bridge.mute_from_next(Opcode.OPEN, 0.4, Arm.RIGHT)
+        res = g.open(0.03)
+        assert res.outcome == GripperOutcome.OK, res.reason
+        assert res.ack_s > 0.1  # it came after the acknowledgement timeout
+        assert cell.bridge.stats().dropped_silenced > 0
+    finally:
+        g.shutdown()
+
+
+def test_a_command_lost_while_the_gripper_reports_times_out(cell):
+    # the command is dropped, the gripper goes on sending status frames that do not echo it:
+    # that is a lost command, reported at the acknowledgement timeout
+    g = _short_ack(cell, 0.3)
+    try:
+        cell.bridge.silence(0.1, Arm.RIGHT)  # commands ignored, no frames, for 0.1 s of sim time
+        deadline = time.monotonic() + WAIT_S
+        while g.status().heartbeat_age_s < 0.06 and time.monotonic() < deadline:
+            time.sleep(0.005)  # the silence has begun
+        res = g.open(0.03)
+        assert res.outcome == GripperOutcome.TIMEOUT, res.reason
+        assert "not acknowledged" in res.reason and "none echoing it" in res.reason
+        assert res.elapsed_s < 1.0  # at the acknowledgement timeout, not the watchdog's or the command's
+        assert g.open(0.03).ok  # the gripper is fine: the next command is done
+    finally:
+        g.shutdown()
