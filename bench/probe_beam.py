@@ -75,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--instances", default=None, help="instance numbers, comma-separated (default all 12)")
     ap.add_argument("--seeds", default="0", help="beam seeds (ties broken at random), comma-separated")
     ap.add_argument("--no-fast", action="store_true", help="skip the fast mode's run")
+    ap.add_argument("--levels", type=int, default=2, help="peel layers of the beam's guide (beam.deep_guide; round 18)")
+    ap.add_argument("--rack-seed", type=int, default=3, help="seed of the drawn racks (3: the benchmark's)")
     ap.add_argument("--save", default=None, help="write each beam plan as instance<N>.json into this folder "
                                                   "(the format of tests/task/data/plans_40)")
     args = ap.parse_args(argv)
@@ -82,11 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     seeds = [int(x) for x in args.seeds.split(",")]
     warm_up()  # load numba's cache (or compile)
     for size in [int(x) for x in args.sizes.split(",")]:
-        problems = single_racks(size)
+        problems = single_racks(size, seed=args.rack_seed)
         chosen = range(12) if args.instances is None else [int(x) for x in args.instances.split(",")]
         ratios: dict[str, list[float]] = {"fast": []}
         times: dict[str, list[float]] = {"fast": []}
-        print(f"{size} tubes, one 5x10 rack (seed 3), beam runs of at most {args.timeout:g} s")
+        print(f"{size} tubes, one 5x10 rack (seed {args.rack_seed}), beam runs of at most {args.timeout:g} s, "
+              f"guide with {args.levels} peel layers")
         for i in chosen:
             p = problems[i]
             lb = TaskState.from_problem(p).misplaced()
@@ -105,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
                 for seed in seeds:
                     key = f"beam {W}" + (f" seed {seed}" if len(seeds) > 1 else "")
                     t = time.perf_counter()
-                    plan = beam_plan(TaskState.from_problem(p), width=W, timeout_s=args.timeout, seed=seed)
+                    plan = beam_plan(TaskState.from_problem(p), width=W, timeout_s=args.timeout, seed=seed,
+                                     levels=args.levels)
                     dt = time.perf_counter() - t
                     if plan is not None and not replay_ok(p, plan):
                         raise SystemExit(f"instance {i}: the beam's plan breaks the filters")

@@ -13,8 +13,8 @@ from tests.task.test_task_sat import bfs_hold, hold_goals, holds, moves_of
 from tests.task.test_task_search import bfs_optimum, problem, replay, small_problems
 from tube_common.errors import StateError
 from tube_planner_daemon.task import TaskState, plan_task
-from tube_planner_daemon.task.beam import (acc, beam_plan, beam_search, beam_supported, expand, hold_plan, insert_all,
-                                           masks)
+from tube_planner_daemon.task.beam import (acc, beam_plan, beam_search, beam_supported, deep_guide, expand, guide,
+                                           hold_plan, insert_all, masks)
 from tube_planner_daemon.task.sat import HoldGoal
 from tube_planner_daemon.task.search import _beam_wanted
 from tube_planner_daemon.task.state import accessible_mask
@@ -72,11 +72,46 @@ def test_one_layer_gives_every_new_child_once_and_leaves_the_layer_table_empty(r
     assert len(ch2) == len(ch) and len(ch3) == 0 and not layer.any()
 
 
+@settings(max_examples=200, deadline=None)
+@given(rows=st.integers(2, 7), cols=st.integers(2, 9), data=st.data())
+def test_the_deep_guide_with_two_layers_is_the_fast_modes_and_grows_with_more(rows, cols, data):
+    n, K = rows * cols, 3
+    kinds = data.draw(st.lists(st.sampled_from(".123"), min_size=n, max_size=n))
+    goal = data.draw(st.lists(st.sampled_from(".123*"), min_size=n, max_size=n))
+    ch = np.zeros((1, K), np.uint64)
+    A = np.zeros(K, np.uint64)
+    for i in range(n):
+        if kinds[i] != ".":
+            ch[0, int(kinds[i]) - 1] |= np.uint64(1 << i)
+        for k in range(K):
+            if goal[i] in ("*", str(k + 1)):
+                A[k] |= np.uint64(1 << i)
+    occ = np.uint64(int(ch[0, 0] | ch[0, 1] | ch[0, 2]))
+    buf = np.zeros(8, np.uint64)
+    board = masks(rows, cols)
+    mis, g2 = guide(ch, 0, A, occ, *board, 2, buf)
+    assert (mis, g2) == deep_guide(ch, 0, A, occ, *board, 2, buf)
+    assert mis == sum(1 for i in range(n) if kinds[i] != "." and goal[i] not in ("*", kinds[i]))
+    last = mis
+    for levels in range(1, 9):  # every misplaced tube and type costs at most one more per layer
+        m, g = deep_guide(ch, 0, A, occ, *board, levels, buf)
+        assert m == mis and last <= g <= last + 2 * mis if levels > 1 else g >= mis
+        last = g
+    if not mis:
+        assert last == 0  # solved states score 0 at every depth, so the beam stops at them
+
+
+def test_beam_levels_outside_one_to_eight_are_refused():
+    start = TaskState.from_problem(problem(("main", "12./21./...", "21./12./...")))
+    with pytest.raises(StateError, match="levels 9 outside 1..8"):
+        beam_search(start, width=10, timeout_s=1.0, levels=9)
+
+
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
-@given(p=small_problems(max_rows=3, max_cols=4), width=st.sampled_from([1, 4, 50]))
-def test_beam_plans_are_legal_reach_the_goal_and_exist_only_where_bfs_finds_one(p, width):
+@given(p=small_problems(max_rows=3, max_cols=4), width=st.sampled_from([1, 4, 50]), levels=st.sampled_from([2, 3, 5]))
+def test_beam_plans_are_legal_reach_the_goal_and_exist_only_where_bfs_finds_one(p, width, levels):
     start = TaskState.from_problem(p)
-    pairs = beam_plan(start, width=width, timeout_s=5.0)
+    pairs = beam_search(start, width=width, timeout_s=5.0, levels=levels).plan
     optimum = bfs_optimum(start)
     if start.is_solved():
         assert pairs == []

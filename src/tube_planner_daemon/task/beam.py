@@ -149,8 +149,11 @@ def forget_all(table, hashes):
 
 
 @njit(cache=True, inline="always")
-def guide(ch, n, A, occ, ALL, C, top, bot, left, right):
-    """The level guide of state ``ch[n]`` (its occupancy ``occ``) and its misplaced count."""
+def guide(ch, n, A, occ, ALL, C, top, bot, left, right, levels, buf):
+    """The level guide of state ``ch[n]`` (its occupancy ``occ``) and its misplaced count, with
+    ``levels`` peel layers (2: the fast mode's guide; :func:`deep_guide`)."""
+    if levels != 2:
+        return deep_guide(ch, n, A, occ, ALL, C, top, bot, left, right, levels, buf)
     K = ch.shape[1]
     a0 = acc(occ, ALL, C, top, bot, left, right)
     pick0 = occ & a0
@@ -166,6 +169,39 @@ def guide(ch, n, A, occ, ALL, C, top, bot, left, right):
                 g += 1 if EA & a1 else 2
     mis = popcount(M)
     g += mis + popcount(M & ~a0) + popcount(M & ~a1)
+    return mis, g
+
+
+@njit(cache=True, inline="always")
+def deep_guide(ch, n, A, occ, ALL, C, top, bot, left, right, levels, buf):
+    """:func:`guide` with ``levels`` peel layers instead of 2 (round 18): layer ``j`` holds the holes
+    open once the tubes open in layers ``< j`` are gone (``buf[j]``). Per misplaced tube 1 plus
+    the number of layers it is not open in (0 .. ``levels``), per type with a misplaced tube the
+    first layer in which one of its empty goal holes is open (``levels`` if none). With 2 layers it
+    is :func:`guide`."""
+    K = ch.shape[1]
+    rest = occ
+    for j in range(levels):
+        a = acc(rest, ALL, C, top, bot, left, right)
+        buf[j] = a
+        rest &= ~a
+    M = uint64(0)
+    g = 0
+    for k in range(K):
+        mk = ch[n, k] & ~A[k]
+        if mk:
+            M |= mk
+            EA = A[k] & ~occ
+            c = levels
+            for j in range(levels):
+                if EA & buf[j]:
+                    c = j
+                    break
+            g += c
+    mis = popcount(M)
+    g += mis
+    for j in range(levels):
+        g += popcount(M & ~buf[j])
     return mis, g
 
 
@@ -216,20 +252,20 @@ def expand(beam, A, ALL, C, top, bot, left, right, table, layer_table, cap):
     """Every child of every state of ``beam`` not in ``table`` (the states kept so far), each once:
     the children's boards, fingerprints, parents, moves, guides and misplaced counts.
     ``layer_table`` must be empty; it is empty again on return."""
-    return children(beam, A, A, False, ALL, C, top, bot, left, right, table, layer_table, cap)
+    return children(beam, A, A, False, ALL, C, top, bot, left, right, table, layer_table, cap, 2)
 
 
 @njit(cache=True)
 def expand_hold(beam, L, Wm, ALL, C, top, bot, left, right, table, layer_table, cap):
     """:func:`expand` for a held goal (:func:`hold_guide`): the last array counts the holes lacking."""
-    return children(beam, L, Wm, True, ALL, C, top, bot, left, right, table, layer_table, cap)
+    return children(beam, L, Wm, True, ALL, C, top, bot, left, right, table, layer_table, cap, 2)
 
 
 @njit(cache=True)
-def children(beam, A, Wm, hold, ALL, C, top, bot, left, right, table, layer_table, cap):
-    """:func:`expand` (``hold`` False: the problem's goal, ``A[k]`` the holes admitting type ``k``)
-    and :func:`expand_hold` (``hold`` True: ``A`` and ``Wm`` are ``L`` and ``Wm`` of
-    :func:`hold_guide`)."""
+def children(beam, A, Wm, hold, ALL, C, top, bot, left, right, table, layer_table, cap, levels):
+    """:func:`expand` (``hold`` False: the problem's goal, ``A[k]`` the holes admitting type ``k``;
+    the guide with ``levels`` peel layers) and :func:`expand_hold` (``hold`` True: ``A`` and ``Wm``
+    are ``L`` and ``Wm`` of :func:`hold_guide`)."""
     nbeam, K = beam.shape
     ch = np.empty((cap, K), np.uint64)
     hs = np.empty(cap, np.uint64)
@@ -237,6 +273,7 @@ def children(beam, A, Wm, hold, ALL, C, top, bot, left, right, table, layer_tabl
     mv = np.empty((cap, 2), np.int16)
     score = np.empty(cap, np.int32)
     mis_out = np.empty(cap, np.int32)
+    buf = np.empty(max(levels, 1), np.uint64)
     n = 0
     for i in range(nbeam):
         occ = uint64(0)
@@ -272,7 +309,7 @@ def children(beam, A, Wm, hold, ALL, C, top, bot, left, right, table, layer_tabl
                 if hold:
                     mis, g = hold_guide(ch, n, A, Wm, occ_s | db, ALL, C, top, bot, left, right)
                 else:
-                    mis, g = guide(ch, n, A, occ_s | db, ALL, C, top, bot, left, right)
+                    mis, g = guide(ch, n, A, occ_s | db, ALL, C, top, bot, left, right, levels, buf)
                 hs[n] = h
                 par[n] = i
                 mv[n, 0] = s
@@ -330,6 +367,7 @@ def warm_up() -> None:
     global _loaded
     _loaded = True
     _search(("12.", "21.", "..."), ("21.", "12.", "..."), 50, 10, 0, 5.0)
+    _search(("12.", "21.", "..."), ("21.", "12.", "..."), 50, 10, 0, 5.0, levels=3)
 
 
 _loaded = False  #: whether this process has loaded the kernels (warm_up)
@@ -355,18 +393,22 @@ class BeamOutcome:
 
 
 def beam_plan(start: TaskState, *, width: int, timeout_s: float, seed: int = 0,
-              max_depth: int = 400) -> Pairs | None:
+              max_depth: int = 400, levels: int = 2) -> Pairs | None:
     """A plan from ``start`` as padded ``(source, destination)`` pairs, or None (budget spent,
     ``max_depth`` layers, or no child left). ``start`` must pass :func:`beam_supported`."""
-    return beam_search(start, width=width, timeout_s=timeout_s, seed=seed, max_depth=max_depth).plan
+    return beam_search(start, width=width, timeout_s=timeout_s, seed=seed, max_depth=max_depth, levels=levels).plan
 
 
 def beam_search(start: TaskState, *, width: int, timeout_s: float, seed: int = 0, max_depth: int = 400,
-                keep: int = 0, stall: int | None = None, poll: Callable[[], bool] | None = None) -> BeamOutcome:
+                keep: int = 0, stall: int | None = None, poll: Callable[[], bool] | None = None,
+                levels: int = 2) -> BeamOutcome:
     """:func:`beam_plan` that also keeps, when it finds no plan, the moves to its ``keep``
     nearest states (see the module docstring), and stops once the fewest misplaced tubes of a
     layer has not fallen for ``stall`` layers (None: never), or when ``poll()``, called after
-    every layer, returns True."""
+    every layer, returns True. ``levels``: peel layers of the guide (:func:`deep_guide`; 2, the
+    fast mode's guide, to 8)."""
+    if not 1 <= levels <= 8:
+        raise StateError(f"beam_search: levels {levels} outside 1..8")
     lay = start.layout
     if not beam_supported(start):
         raise StateError("beam_plan: one rack of at most 64 holes only")
@@ -376,7 +418,7 @@ def beam_search(start: TaskState, *, width: int, timeout_s: float, seed: int = 0
         warm_up()
     rows = start.to_rows()[lay.names[0]]
     plan, near, near_m = _search(rows, lay.goals[0], width, max_depth, seed, timeout_s, keep=keep, stall=stall,
-                                 poll=poll)
+                                 poll=poll, levels=levels)
     if plan is not None:
         return BeamOutcome(_padded(lay, plan))
     return BeamOutcome(None, tuple(_padded(lay, m) for m in near), near_m)
@@ -441,7 +483,7 @@ def _moves_to(layers: list, j: int, mv: np.ndarray, par: np.ndarray, C: int) -> 
     return [((s // C, s % C), (d // C, d % C)) for s, d in moves]
 
 
-def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, poll=None):
+def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, poll=None, levels=2):
     """``(plan or None, moves to the nearest states, their misplaced count)``, moves as
     ((row, col), (row, col)) pairs."""
     R, C = len(rows), len(rows[0])
@@ -459,12 +501,13 @@ def _search(rows, goal, W, max_depth, seed, timeout_s, *, keep=0, stall=None, po
             for k, t in enumerate(types):
                 if g == "*" or g == t:
                     A[k] |= b
-    return _layers(T0, A, A, False, R, C, W, max_depth, seed, timeout_s, keep=keep, stall=stall, poll=poll)
+    return _layers(T0, A, A, False, R, C, W, max_depth, seed, timeout_s, keep=keep, stall=stall, poll=poll,
+                   levels=levels)
 
 
-def _layers(T0, A, Wm, hold, R, C, W, max_depth, seed, timeout_s, *, keep=0, stall=None, poll=None):
-    """:func:`_search` on boards: ``T0[k]`` the holes of type ``k`` at the start, ``A`` and ``Wm``
-    as :func:`children` takes them."""
+def _layers(T0, A, Wm, hold, R, C, W, max_depth, seed, timeout_s, *, keep=0, stall=None, poll=None, levels=2):
+    """:func:`_search` on boards: ``T0[k]`` the holes of type ``k`` at the start, ``A``, ``Wm`` and
+    ``levels`` as :func:`children` takes them."""
     board = masks(R, C)
     deadline = time.monotonic() + timeout_s
     cap = W * 256
@@ -476,7 +519,7 @@ def _layers(T0, A, Wm, hold, R, C, W, max_depth, seed, timeout_s, *, keep=0, sta
     nearest: list = []  # (score, depth, index, moves, parents) of the states with the fewest misplaced so far
     fewest, fewest_at = 1 << 30, 0
     for depth in range(max_depth):
-        ch, hs, par, mv, score, mis = children(beam, A, Wm, hold, *board, table, layer_table, cap)
+        ch, hs, par, mv, score, mis = children(beam, A, Wm, hold, *board, table, layer_table, cap, levels)
         if ch.shape[0] == 0:
             break
         done = np.nonzero(mis == 0)[0]
