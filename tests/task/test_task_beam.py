@@ -89,7 +89,7 @@ def test_the_deep_guide_with_two_layers_is_the_fast_modes_and_grows_with_more(ro
     occ = np.uint64(int(ch[0, 0] | ch[0, 1] | ch[0, 2]))
     buf = np.zeros(8, np.uint64)
     board = masks(rows, cols)
-    mis, g2 = guide(ch, 0, A, occ, *board, 2, buf)
+    mis, g2 = guide(ch, 0, A, occ, *board)
     assert (mis, g2) == deep_guide(ch, 0, A, occ, *board, 2, buf)
     assert mis == sum(1 for i in range(n) if kinds[i] != "." and goal[i] not in ("*", kinds[i]))
     last = mis

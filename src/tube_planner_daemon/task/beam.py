@@ -149,11 +149,9 @@ def forget_all(table, hashes):
 
 
 @njit(cache=True, inline="always")
-def guide(ch, n, A, occ, ALL, C, top, bot, left, right, levels, buf):
-    """The level guide of state ``ch[n]`` (its occupancy ``occ``) and its misplaced count, with
-    ``levels`` peel layers (2: the fast mode's guide; :func:`deep_guide`)."""
-    if levels != 2:
-        return deep_guide(ch, n, A, occ, ALL, C, top, bot, left, right, levels, buf)
+def guide(ch, n, A, occ, ALL, C, top, bot, left, right):
+    """The level guide of state ``ch[n]`` (its occupancy ``occ``) and its misplaced count (two
+    peel layers; :func:`deep_guide` for more)."""
     K = ch.shape[1]
     a0 = acc(occ, ALL, C, top, bot, left, right)
     pick0 = occ & a0
@@ -309,7 +307,10 @@ def children(beam, A, Wm, hold, ALL, C, top, bot, left, right, table, layer_tabl
                 if hold:
                     mis, g = hold_guide(ch, n, A, Wm, occ_s | db, ALL, C, top, bot, left, right)
                 else:
-                    mis, g = guide(ch, n, A, occ_s | db, ALL, C, top, bot, left, right, levels, buf)
+                    if levels == 2:
+                        mis, g = guide(ch, n, A, occ_s | db, ALL, C, top, bot, left, right)
+                    else:
+                        mis, g = deep_guide(ch, n, A, occ_s | db, ALL, C, top, bot, left, right, levels, buf)
                 hs[n] = h
                 par[n] = i
                 mv[n, 0] = s
