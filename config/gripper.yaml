@@ -18,9 +18,10 @@ timing:
   heartbeat_timeout_s: 0.5   # [s] executive: no heartbeat for this long -> fault gripper_heartbeat
                              #     (10 periods: a loaded 2-core machine delays frames by 100+ ms)
   ack_timeout_s: 0.4         # [s] executive: a command not echoed in status within this -> gripper_timeout
-                             #     (if 3+ status frames came after it; fewer: the link stalls, wait on)
                              #     (below heartbeat_timeout_s; 0.25 s was exceeded twice in one job on a
                              #     saturated 2-core machine, 2026-12-22: recovered, but a fault)
+                             #     (once 3 status frames read after it did not echo it; fewer: the link
+                             #     stalls, wait on)
   command_timeout_s: 4.0     # [s] executive: a command not done within this -> gripper_timeout
   motion_timeout_s: 3.0      # [s] gripper: a motion not settled within this -> fault MOTION_TIMEOUT
 

@@ -95,7 +95,7 @@ def test_the_deep_guide_with_two_layers_is_the_fast_modes_and_grows_with_more(ro
     last = mis
     for levels in range(1, 9):  # every misplaced tube and type costs at most one more per layer
         m, g = deep_guide(ch, 0, A, occ, *board, levels, buf)
-        assert m == mis and last <= g <= last + 2 * mis if levels > 1 else g >= mis
+        assert (m == mis and last <= g <= last + 2 * mis) if levels > 1 else g >= mis
         last = g
     if not mis:
         assert last == 0  # solved states score 0 at every depth, so the beam stops at them

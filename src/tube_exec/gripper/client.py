@@ -58,9 +58,11 @@ FAULT_DEVICE = "gripper_fault"
 FAULT_OBJECT_LOST = "object_lost"
 
 _POLL_S = 0.02  # receive-thread wake-up period [s]: bounds the watchdog's reaction delay
-#: A command is lost (``TIMEOUT`` at its acknowledgement deadline) only once this many status frames
-#: came after it and none echoed its sequence number; with fewer the link is stalled and the wait goes
-#: on (each command is echoed by the first status the gripper sends after accepting it).
+#: A command is lost (``TIMEOUT``) only once this many status frames were read after its acknowledgement
+#: deadline and none echoed its sequence number; with fewer the link is stalled and the wait goes on
+#: (each command is echoed by the first status the gripper sends after accepting it). Frames read
+#: before the deadline do not count: a receive thread that lags reads statuses sent before the
+#: gripper saw the command.
 _LOST_AFTER_STATUSES = 3
 _HANDSHAKE_ATTEMPTS = 3
 
@@ -248,7 +250,7 @@ class CanGripper:
         now = time.monotonic()
         self._status: StatusFrame | None = None
         self._status_stamp_s = math.nan
-        self._status_frames = 0  # status frames received (commands count theirs from when they were sent)
+        self._status_frames = 0  # status frames received (a command counts those after its ack deadline)
         self._heartbeat_stamp_s = now  # the watchdog counts from connecting
         self._heartbeat_seen = False
         self._heartbeat_counter: int | None = None
@@ -407,8 +409,8 @@ class CanGripper:
         ack_deadline = t_send + timing.ack_timeout_s
         done_deadline = t_send + timing.command_timeout_s
         ack_s = math.nan
+        counted_from: int | None = None  # status frames read when the ack deadline passed
         with self._cond:
-            statuses0 = self._status_frames
             while True:
                 if self._fault_gen != fault_gen and self._fault is not None:
                     return self._fault_result(t0, ack_s)
@@ -427,19 +429,21 @@ class CanGripper:
                 now = time.monotonic()
                 acked = not math.isnan(ack_s)
                 if not acked and now >= ack_deadline:
-                    unanswered = self._status_frames - statuses0
+                    if counted_from is None:
+                        counted_from = self._status_frames
+                    unanswered = self._status_frames - counted_from
                     if unanswered < _LOST_AFTER_STATUSES and now < done_deadline:
-                        # Too few status frames since the command to call it lost: the link (or this
-                        # process's receive thread) stalls, as a loaded 2-core machine does for 0.4-0.5 s
-                        # at times. Wait on: the acknowledgement comes with the next status frames, or
-                        # the heartbeat watchdog's fault ends the wait, or the command's own deadline.
+                        # Too few status frames since the deadline to call the command lost: the link
+                        # (or this process's receive thread) stalls, as a loaded 2-core machine does for
+                        # 0.4-0.5 s at times. Wait on: the acknowledgement comes with the next status
+                        # frames, or the heartbeat watchdog's fault ends the wait, or the command's deadline.
                         ack_deadline = min(done_deadline, now + timing.status_period_s)
                         continue
                     return self._result(
                         GripperOutcome.TIMEOUT,
                         t0,
                         f"{self.arm.value} gripper: {opcode.name.lower()} not acknowledged within "
-                        f"{now - t_send:.2f} s ({unanswered} status frames since, none echoing it)",
+                        f"{now - t_send:.2f} s ({unanswered} status frames after {timing.ack_timeout_s} s, none echoing it)",
                     )
                 if now >= done_deadline:
                     return self._result(

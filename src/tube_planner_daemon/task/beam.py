@@ -368,7 +368,6 @@ def warm_up() -> None:
     global _loaded
     _loaded = True
     _search(("12.", "21.", "..."), ("21.", "12.", "..."), 50, 10, 0, 5.0)
-    _search(("12.", "21.", "..."), ("21.", "12.", "..."), 50, 10, 0, 5.0, levels=3)
 
 
 _loaded = False  #: whether this process has loaded the kernels (warm_up)
