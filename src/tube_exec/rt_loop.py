@@ -120,6 +120,7 @@ class _Arm:
         # snapshot buffers, written under the lock
         self.snap_fb = np.zeros(7)
         self.snap_ref = np.zeros(7)
+        self.snap_cycle = 0  # the monitor's cycle count of snap_fb (published with it)
 
 
 class RtLoop:
@@ -230,7 +231,7 @@ class RtLoop:
             fb = tuple(float(v) for v in a.snap_fb)
             ref = tuple(float(v) for v in a.snap_ref)
             mode, token, ok, have, rx = a.streamer.mode, a.token, a.states_ok, a.have_feedback, a.rx_s
-            cycle = self.monitor.cycle(arm)
+            cycle = a.snap_cycle
         for _ in range(100):  # the loop thread may latch a fault meanwhile: retry the copy
             try:
                 faults = self.monitor.latched(arm)
@@ -285,6 +286,7 @@ class RtLoop:
         with self._lock:
             a.snap_fb[:] = a.feedback
             a.snap_ref[:] = a.streamer.q_ref_rad
+            a.snap_cycle = self.monitor.cycle(a.arm)
 
     def _apply_commands(self, now: float) -> None:
         while True:

@@ -241,3 +241,30 @@ def test_a_message_the_loop_read_too_late_to_answer_is_counted_as_missed(rig):
     rig.cycle(2)
     assert rig.loop.missed_messages() == {arm: 1 for arm in Arm}
     assert all(c.stale_cycles == 1 for c in rig.controllers.values())
+
+
+def test_a_snapshot_taken_mid_cycle_pairs_the_feedback_with_its_own_cycle(rig):
+    # the executor judges rest from two snapshots one cycle apart: a snapshot that counted the new
+    # EgmRobot but still showed the old feedback looked like a cycle without motion (CI, 2026-12-22)
+    arm = Arm.RIGHT
+    ch = rig.loop._arms[arm].channel
+    send = ch.reply
+    mid = []
+
+    def reply(q_rad, dq_rad_s):  # the slow path reads while the loop thread is inside its tick
+        mid.append(rig.loop.snapshot(arm))
+        send(q_rad, dq_rad_s)
+
+    ch.reply = reply
+    rig.loop.start_trajectory(arm, _traj(HOME[arm], _goal(arm)))
+    k0 = len(rig.feedback[arm])
+    rig.cycle(40)
+    fb = rig.feedback[arm][k0:]  # the feedback after each of the 40 whole cycles
+    c_end = rig.loop.snapshot(arm).cycle
+    after = {c_end - len(fb) + 1 + i: q for i, q in enumerate(fb)}  # keyed by the loop's cycle count
+    moving = 0
+    for s in mid[-30:]:
+        assert s.cycle in after, s.cycle
+        np.testing.assert_array_equal(np.array(s.feedback_q_rad), after[s.cycle])
+        moving += s.cycle - 1 in after and bool(np.any(after[s.cycle] != after[s.cycle - 1]))
+    assert moving >= 20  # the arm moved, so a stale pairing would have shown
