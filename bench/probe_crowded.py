@@ -14,6 +14,8 @@ Usage:
     .venv/bin/python bench/probe_crowded.py --sizes 35,40 --seeds 3,4,5
     .venv/bin/python bench/probe_crowded.py --sizes 35,40 --seeds 3,4,5 --round12
     .venv/bin/python bench/probe_crowded.py --sizes 40 --seeds 3,4,5 --workers 1   # round 14: attempts one by one
+    .venv/bin/python bench/probe_crowded.py --sizes 40 --seeds 3,4,5 --no-deep     # round 19: without the deep beam run
+    .venv/bin/python bench/probe_crowded.py --sizes 40 --racks 3-2,4-11           # only these racks (seed-instance)
 """
 
 from __future__ import annotations
@@ -54,10 +56,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--round12", action="store_true", help="round 12's settings of stage 2a")
     ap.add_argument("--workers", type=int, default=None,
                     help="building attempts at once (search._BUILD_WORKERS; 1: one after another, as before round 14)")
+    ap.add_argument("--no-deep", action="store_true",
+                    help="without the crowded racks' deep beam run (search._BEAM_DEEP_CROWDED, round 19)")
+    ap.add_argument("--racks", default=None, help="only these racks, as seed-instance (e.g. 3-2,4-11)")
     args = ap.parse_args(argv)
+    only = None if args.racks is None else set(args.racks.split(","))
     if args.round12:
         round12()
     label = "round 12" if args.round12 else "this version"
+    if args.no_deep:
+        search._BEAM_DEEP_CROWDED = None
+        label += ", no deep beam run"
     if args.workers is not None:
         search._BUILD_WORKERS = args.workers
         label += f", {args.workers} building worker{'s' if args.workers > 1 else ''}"
@@ -66,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         for seed in [int(x) for x in args.seeds.split(",")]:
             problems = single_racks(size, seed=seed)
             for i, p in enumerate(problems):
+                if only is not None and f"{seed}-{i}" not in only:
+                    continue
                 t = time.perf_counter()
                 res = plan_task(p, timeout_s=args.timeout)
                 dt = time.perf_counter() - t

@@ -3,6 +3,8 @@ reach the goal, it finds none where none exists, and what the fast mode makes of
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -203,3 +205,41 @@ def test_held_goal_misuse_and_absent_types():
     pairs = hold_plan(start, {hole(0, 0): ord("2")}, ((hole(1, 2), ord("1")),), width=1000, max_depth=4,
                       timeout_s=1.0)
     assert pairs is not None and len(pairs) == 2
+
+
+def _traced_beam_first(monkeypatch, p, runs):
+    """search._beam_first on ``p`` with ``runs``, and (levels, plan found, fewest misplaced) of
+    every beam search it ran."""
+    import tube_planner_daemon.task.beam as beam_module
+    from tube_planner_daemon.task.search import _admissible_bound, _beam_first, _Expander
+    from tube_planner_daemon.task.weights import WeightMap
+
+    real, ran = beam_module.beam_search, []
+
+    def traced(*args, **kw):
+        out = real(*args, **kw)
+        ran.append((kw["levels"], out.plan is not None, out.near_misplaced))
+        return out
+
+    monkeypatch.setattr(beam_module, "beam_search", traced)
+    start = TaskState.from_problem(p)
+    exp = _Expander(start, WeightMap())
+    near: list = []
+    plan = _beam_first(start, exp, _admissible_bound(start, exp), runs, deadline=time.monotonic() + 60.0,
+                       timeout_s=60.0, near=near)
+    return start, plan, ran, near
+
+
+def test_the_deep_beam_run_follows_only_runs_that_stayed_over_two_tubes_away(monkeypatch):
+    """Round 19: probe rack 4-11 (40 tubes, never planned by the two-layer runs; those end 10 and
+    more tubes away) is planned by the three-layer run; on rack 3-2 (benchmark instance 2) the
+    two-layer run comes within 1 tube, so the deep run is not tried (its nearest states there do
+    not build, round 18)."""
+    runs = ((2000, 0.1), (2000, 0.1, 3, 2))
+    start, plan, ran, near = _traced_beam_first(monkeypatch, single_racks(40, seed=4)[11], runs)
+    assert [r[0] for r in ran] == [2, 3] and not ran[0][1] and ran[0][2] > 2
+    assert ran[1][1] and plan is not None
+    assert replay(start, moves_of(start, plan)).is_solved()
+    start, plan, ran, near = _traced_beam_first(monkeypatch, single_racks(40, seed=3)[2], runs)
+    assert [r[0] for r in ran] == [2] and ran[0][2] <= 2 and plan is None
+    assert near and replay(start, moves_of(start, near[0])).misplaced() == ran[0][2]

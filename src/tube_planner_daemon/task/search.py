@@ -818,8 +818,11 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
         crowded = _crowded(start)
         runs = (_BEAM_RUNS_CROWDED if crowded else _BEAM_RUNS if _crowded(start, _BEAM_SPARSE_BELOW)
                 else _BEAM_RUNS_SPARSE)
+        if crowded and _BEAM_DEEP_CROWDED is not None:
+            runs = runs + (_BEAM_DEEP_CROWDED,)
         beamed = _beam_first(start, exp, bound, runs,
-                             deadline=t0 + _BEAM_SHARE * timeout_s, timeout_s=timeout_s, near=near if crowded else None,
+                             deadline=t0 + (_BEAM_SHARE_DEEP if crowded and _BEAM_DEEP_CROWDED is not None else _BEAM_SHARE) * timeout_s,
+                             timeout_s=timeout_s, near=near if crowded else None,
                              stalls=_BEAM_STALL_CROWDED if crowded else (), again=float("inf") if crowded else _BEAM_AGAIN,
                              # the beam stops early only for a plan (not when the workers are gone)
                              poll=None if pool is None else (lambda p=pool: p.poll() and p.plan is not None))
@@ -1053,7 +1056,8 @@ _BEAM_RUNS = ((500, 0.2), (2000, 0.25))  #: ... with these widths in turn, each 
 _BEAM_SPARSE_BELOW = 0.7  #: ... below this share full (30 tubes in 50 holes; round 16) only these: ...
 _BEAM_RUNS_SPARSE = ((300, 0.05),)
 _BEAM_RUNS_CROWDED = ((1000, 0.12), (2000, 0.25))  #: ... from _BUILD_DENSITY full on, these first (the second only without a plan; round 15) ...
-_BEAM_STALL_CROWDED = (None, 25)  #: ... each stopped once its fewest misplaced has not fallen for this many layers (None: never), ...
+_BEAM_DEEP_CROWDED = (2000, 0.3, 3, 2)  #: ... then this one, with a 3-layer guide, only if those came no nearer than 2 misplaced (round 19) ...
+_BEAM_STALL_CROWDED = (None, 25, None)  #: ... each stopped once its fewest misplaced has not fallen for this many layers (None: never), ...
 _BEAM_NEAR = 4  #: ... and its nearest states kept for stage 2a to build from (build.py origins, round 15) ...
 _BEAM_NEAR_MISPLACED = 5  #: ... if they leave at most this many tubes misplaced; ...
 _NEAR_CLOSE = 2  #: ... with at most this many, two of three attempts from then on are from them, ...
@@ -1062,7 +1066,8 @@ _NEAR_SHARE = (1, 3)  #: ... else one of three
 _BEAM_RUNS_LATE = ((2000, 0.25),)  #: ... and this after the build stage, until _BEAM_LATE_SHARE of the time left after stage 0 ...
 _BEAM_LATE_SHARE = 0.95
 _BEAM_AGAIN = 1.2  #: ... the next only while the best plan is above this many times the admissible bound ...
-_BEAM_SHARE = 0.5  #: ... and all until this share of the time budget
+_BEAM_SHARE = 0.5  #: ... and all until this share of the time budget (_BEAM_SHARE_DEEP with the deep run)
+_BEAM_SHARE_DEEP = 0.8
 
 
 def _beam_wanted(start: TaskState) -> bool:
@@ -1073,28 +1078,36 @@ def _beam_wanted(start: TaskState) -> bool:
     return len(start.layout.names) == 1 and holes <= 64 and _BEAM_DENSITY[0] * holes <= full < _BEAM_DENSITY[1] * holes
 
 
-def _beam_first(start: TaskState, exp: _Expander, bound: int, runs: tuple[tuple[int, float], ...], *,
+def _beam_first(start: TaskState, exp: _Expander, bound: int, runs: tuple[tuple, ...], *,
                 deadline: float, timeout_s: float, near: list[list[tuple[int, int]]] | None = None,
                 stalls: tuple[int | None, ...] = (), again: float = _BEAM_AGAIN,
                 poll: Callable[[], bool] | None = None) -> list[tuple[int, int]] | None:
     """The shortest plan of the compiled beam searches (beam.py), ``runs`` of (width, share of
-    ``timeout_s``) in turn until ``deadline`` or a plan of at most ``again`` times ``bound``
-    moves, run ``i`` stopped after ``stalls[i]`` layers without progress (None or no entry:
-    never), every run once ``poll()`` is True; each plan replayed, its detours removed. Without
-    a plan, the moves to the nearest states of the run that came nearest (the later on a tie; at
-    most :data:`_BEAM_NEAR`, if they leave at most :data:`_BEAM_NEAR_MISPLACED` tubes misplaced)
-    are put in ``near``."""
+    ``timeout_s``) or (width, share, levels of the guide, above) in turn until ``deadline`` or a
+    plan of at most ``again`` times ``bound`` moves, run ``i`` stopped after ``stalls[i]`` layers
+    without progress (None or no entry: never), every run once ``poll()`` is True; a run with
+    ``above`` only without a plan and if no run before came nearer than ``above`` misplaced
+    tubes. Each plan replayed, its detours removed. Without a plan, the moves to the nearest
+    states of the run that came nearest (the later on a tie; at most :data:`_BEAM_NEAR`, if they
+    leave at most :data:`_BEAM_NEAR_MISPLACED` tubes misplaced) are put in ``near``."""
     from tube_planner_daemon.task.beam import beam_search
 
     best: list[tuple[int, int]] | None = None
     nearest = _BEAM_NEAR_MISPLACED  # the fewest misplaced of the nearest states kept in ``near``, at most
-    for i, (width, share) in enumerate(runs):
+    closest: int | None = None  # the fewest misplaced any run reached
+    for i, run in enumerate(runs):
+        width, share = run[0], run[1]
+        levels = run[2] if len(run) > 2 else 2
+        if len(run) > 3 and (best is not None or closest is None or closest <= run[3]):
+            continue
         left = min(deadline - time.monotonic(), share * timeout_s)
         if left <= 0 or (best is not None and len(best) <= again * bound) or (poll is not None and poll()):
             break
         found = beam_search(start, width=width, timeout_s=left, keep=_BEAM_NEAR if near is not None else 0,
-                            stall=stalls[i] if i < len(stalls) else None, poll=poll)
+                            stall=stalls[i] if i < len(stalls) else None, poll=poll, levels=levels)
         pairs = found.plan
+        if found.near_misplaced is not None:
+            closest = found.near_misplaced if closest is None else min(closest, found.near_misplaced)
         if near is not None and found.near_misplaced is not None and found.near_misplaced <= nearest:
             nearest = found.near_misplaced
             near[:] = [list(m) for m in found.near]
