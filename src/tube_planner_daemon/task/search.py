@@ -732,7 +732,9 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
     time in worker processes, until :data:`_BUILD_SHARE` of the time budget), from the start and
     from the beam's nearest states. On racks at least :data:`_BUILD_DENSITY` full (round 15) its
     attempts from the start begin in one worker process right after stage 0, while this process
-    runs the beam; ``pools`` gets that pool (the caller stops it). There, if neither stage 0 nor
+    runs the beam (:data:`_BEAM_RUNS_CROWDED`, then :data:`_BEAM_DEEP_CROWDED` with the three-layer
+    guide where those came no nearer than 2 misplaced, round 19); ``pools`` gets that pool (the
+    caller stops it). There, if neither stage 0 nor
     the beam planned, stages 1 and 2 are skipped (:data:`_CROWDED_CLIMBS`, round 17: the climbs
     ended stuck and kept a core from building) and stage 2a begins at once with both workers.
     Then :func:`_climb_escaping` from the stuck state with the fewest misplaced tubes (then the
