@@ -235,7 +235,7 @@ def test_the_deep_beam_run_follows_only_runs_that_stayed_over_two_tubes_away(mon
     more tubes away) is planned by the three-layer run; on rack 3-2 (benchmark instance 2) the
     two-layer run comes within 1 tube, so the deep run is not tried (its nearest states there do
     not build, round 18)."""
-    runs = ((2000, 0.1), (2000, 0.1, 3, 2))
+    runs = ((2000, 0.1), (2000, 0.25, 3, 2))  # 6 s and 15 s: the deep run plans 4-11 in about 2 s
     start, plan, ran, near = _traced_beam_first(monkeypatch, single_racks(40, seed=4)[11], runs)
     assert [r[0] for r in ran] == [2, 3] and not ran[0][1] and ran[0][2] > 2
     assert ran[1][1] and plan is not None
