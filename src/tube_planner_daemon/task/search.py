@@ -1088,8 +1088,8 @@ def _beam_first(start: TaskState, exp: _Expander, bound: int, runs: tuple[tuple,
     ``timeout_s``) or (width, share, levels of the guide, above) in turn until ``deadline`` or a
     plan of at most ``again`` times ``bound`` moves, run ``i`` stopped after ``stalls[i]`` layers
     without progress (None or no entry: never), every run once ``poll()`` is True; a run with
-    ``above`` only without a plan and if no run before came nearer than ``above`` misplaced
-    tubes. Each plan replayed, its detours removed. Without a plan, the moves to the nearest
+    ``above`` only without a plan, and only if the runs before reported their nearest states
+    (``near`` given) and none came nearer than ``above`` misplaced tubes. Each plan replayed, its detours removed. Without a plan, the moves to the nearest
     states of the run that came nearest (the later on a tie; at most :data:`_BEAM_NEAR`, if they
     leave at most :data:`_BEAM_NEAR_MISPLACED` tubes misplaced) are put in ``near``."""
     from tube_planner_daemon.task.beam import beam_search
