@@ -820,10 +820,10 @@ def _fast_stages(start: TaskState, wm: WeightMap, w: float, t0: float, timeout_s
         crowded = _crowded(start)
         runs = (_BEAM_RUNS_CROWDED if crowded else _BEAM_RUNS if _crowded(start, _BEAM_SPARSE_BELOW)
                 else _BEAM_RUNS_SPARSE)
-        if crowded and _BEAM_DEEP_CROWDED is not None:
+        deep_run = crowded and _BEAM_DEEP_CROWDED is not None
+        if deep_run:
             runs = runs + (_BEAM_DEEP_CROWDED,)
-        beamed = _beam_first(start, exp, bound, runs,
-                             deadline=t0 + (_BEAM_SHARE_DEEP if crowded and _BEAM_DEEP_CROWDED is not None else _BEAM_SHARE) * timeout_s,
+        beamed = _beam_first(start, exp, bound, runs, deadline=t0 + (_BEAM_SHARE_DEEP if deep_run else _BEAM_SHARE) * timeout_s,
                              timeout_s=timeout_s, near=near if crowded else None,
                              stalls=_BEAM_STALL_CROWDED if crowded else (), again=float("inf") if crowded else _BEAM_AGAIN,
                              # the beam stops early only for a plan (not when the workers are gone)
